@@ -20,6 +20,8 @@ enum Command {
     Check(cli::check::Args),
     /// Fit each trial's controller gains and reaction time
     Fit(cli::fit::Args),
+    /// Fit candidate model structures to every trial and let the data choose (BIC)
+    Compare(cli::compare::Args),
     /// Pointwise (or arc-length) corridors of every angle channel
     Corridor(cli::corridor::Args),
     /// Classify trials as slack, average and tense
@@ -45,6 +47,7 @@ fn main() {
         Command::Simulate(a) => cli::simulate::run(a),
         Command::Check(a) => cli::check::run(a),
         Command::Fit(a) => cli::fit::run(a),
+        Command::Compare(a) => cli::compare::run(a),
         Command::Corridor(a) => cli::corridor::run(a),
         Command::Types(a) => cli::types::run(a),
         Command::Defaults(a) => cli::defaults::run(a),

@@ -49,7 +49,7 @@ fn defaults_file_structure_models_validate_and_simulate() {
     write_model_dataset(&data, 6);
     let ds = occufit::data::load_dataset(&data).unwrap();
     let fits = dir.path().join("fits");
-    let opts = DefaultsOptions { fits_dir: fits.clone(), window_s: None, bounds: RepresentativeBounds::Extremes, settings: fast_settings() };
+    let opts = DefaultsOptions { fits_dir: fits.clone(), window_s: None, bounds: RepresentativeBounds::Extremes, settings: fast_settings(), structure: None };
     let f = make_defaults(&ds, &opts, &Silent).unwrap();
     // No fits were there: the dataset was fitted first.
     assert!(fits.join("S1.json").is_file() && fits.join("summary.csv").is_file());

@@ -41,7 +41,7 @@ fn report_is_self_contained_and_json_matches_fit_files() {
     fit_dataset(&ds, &run, &Silent).unwrap();
     let d = make_defaults(
         &ds,
-        &DefaultsOptions { fits_dir: fits.clone(), window_s: None, bounds: RepresentativeBounds::Extremes, settings: fast_settings() },
+        &DefaultsOptions { fits_dir: fits.clone(), window_s: None, bounds: RepresentativeBounds::Extremes, settings: fast_settings(), structure: None },
         &Silent,
     )
     .unwrap();

@@ -4,7 +4,8 @@
 
 use crate::error::Result;
 use crate::fit::default_fits_dir;
-use crate::fit::FitSettings;
+use crate::fit::{settings_from_template, FitSettings};
+use crate::modelfile::ModelFile;
 use crate::population::defaults::{make_defaults, DefaultsFile, DefaultsOptions};
 use crate::population::types::RepresentativeBounds;
 use std::path::PathBuf;
@@ -29,6 +30,12 @@ pub struct Args {
     /// Random seed of the corridor fits' global search
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Use the structure `occufit compare` chose: its fits (unless --fits) and its template (free parameters fitted to the corridors too)
+    #[arg(long, value_name = "DIR", conflicts_with = "model")]
+    pub compare: Option<PathBuf>,
+    /// Use this structure (a template with extension blocks and `fit.free`) for the sets; --fits should hold fits of it
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// No progress output
     #[arg(long, short)]
     pub quiet: bool,
@@ -74,13 +81,22 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(w) = args.window_s {
         super::corridor::check_window(w)?;
     }
-    let fits_dir = args.fits.clone().unwrap_or_else(|| default_fits_dir(&args.dataset));
-    let opts = DefaultsOptions {
-        fits_dir: fits_dir.clone(),
-        window_s: args.window_s,
-        bounds: args.bounds,
-        settings: FitSettings { seed: args.seed, ..FitSettings::default() },
+    let mut settings = FitSettings { seed: args.seed, ..FitSettings::default() };
+    let (structure, chosen_fits) = match (&args.compare, &args.model) {
+        (Some(dir), _) => {
+            let (fits, template, path) = crate::compare::chosen_structure(dir)?;
+            settings_from_template(&template, &path, &mut settings)?;
+            (Some(template), Some(fits))
+        }
+        (None, Some(p)) => {
+            let template = ModelFile::load(p)?;
+            settings_from_template(&template, p, &mut settings)?;
+            (Some(template), None)
+        }
+        (None, None) => (None, None),
     };
+    let fits_dir = args.fits.clone().or(chosen_fits).unwrap_or_else(|| default_fits_dir(&args.dataset));
+    let opts = DefaultsOptions { fits_dir: fits_dir.clone(), window_s: args.window_s, bounds: args.bounds, settings, structure };
     let f = make_defaults(&ds, &opts, &super::progress::Stderr::new(args.quiet))?;
     let out = args.out.clone().unwrap_or_else(|| fits_dir.join("defaults.json"));
     crate::io::write_json_atomic(&out, &f)?;

@@ -50,6 +50,12 @@ pub struct Args {
     /// Local polish: Nelder-Mead iterations per run
     #[arg(long)]
     pub polish_iterations: Option<u64>,
+    /// Scale the template to each trial's subject (mass_kg, height_cm in dataset.json) before fitting
+    #[arg(long)]
+    pub scale_by_subject: bool,
+    /// Warm starts: a folder of earlier fits (e.g. of a simpler structure) whose file of each trial starts the search
+    #[arg(long, value_name = "DIR")]
+    pub warm_from: Option<PathBuf>,
     /// No progress output
     #[arg(long, short)]
     pub quiet: bool,
@@ -63,7 +69,13 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let ds = crate::data::load_dataset(&args.dataset)?;
     let template = args.model.as_deref().map(ModelFile::load).transpose()?;
-    let mut settings = FitSettings { window_s: args.window_s, seed: args.seed, ..FitSettings::default() };
+    let mut settings = FitSettings {
+        window_s: args.window_s,
+        seed: args.seed,
+        scale_by_subject: args.scale_by_subject,
+        warm_from: args.warm_from.clone(),
+        ..FitSettings::default()
+    };
     let o = &mut settings.optimizer;
     if let Some(v) = args.particles {
         o.particles = v.max(2);

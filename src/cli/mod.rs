@@ -2,6 +2,7 @@
 //! work itself lives in the library modules.
 
 pub mod check;
+pub mod compare;
 pub mod corridor;
 pub mod defaults;
 pub mod fit;

@@ -198,6 +198,12 @@ pub struct InformationCriteria {
     pub k: usize,
     /// Effective number of samples, summed over the channels.
     pub n_effective: f64,
+    /// Per channel (in order; channels with fewer than two residuals left out): residual
+    /// variance sigma_c^2 (deg^2) and effective samples n_eff_c, so that a comparison can
+    /// recompute the likelihood with another candidate's n_eff (absent in files of occufit
+    /// before 0.2).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub channels: Vec<ChannelInformation>,
     /// Akaike: `2k - 2 ln L`.
     pub aic: f64,
     /// Bayesian (Schwarz): `k ln(n_eff) - 2 ln L`.
@@ -206,12 +212,22 @@ pub struct InformationCriteria {
     pub formula: String,
 }
 
+/// One channel's part of [`InformationCriteria`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ChannelInformation {
+    /// Residual variance `sum(r^2)/n_c`, deg^2.
+    pub variance_deg2: f64,
+    /// Effective samples `n_c (1 - rho_c)/(1 + rho_c)`.
+    pub n_effective: f64,
+}
+
 /// The information criteria of residuals `residuals_deg` (one list per channel) of a fit with
 /// `n_params` fitted parameters. Channels with fewer than two residuals are left out.
 pub fn information_criteria(residuals_deg: &[Vec<f64>], n_params: usize) -> InformationCriteria {
     let mut ll = 0.0;
     let mut n_eff = 0.0;
     let mut channels = 0;
+    let mut per = Vec::new();
     for r in residuals_deg {
         if r.len() < 2 {
             continue;
@@ -222,6 +238,7 @@ pub fn information_criteria(residuals_deg: &[Vec<f64>], n_params: usize) -> Info
         let ne = n * (1.0 - rho) / (1.0 + rho);
         ll += -0.5 * ne * ((2.0 * std::f64::consts::PI * s2).ln() + 1.0);
         n_eff += ne;
+        per.push(ChannelInformation { variance_deg2: s2, n_effective: ne });
         channels += 1;
     }
     let k = n_params + channels;
@@ -229,6 +246,7 @@ pub fn information_criteria(residuals_deg: &[Vec<f64>], n_params: usize) -> Info
         log_likelihood: ll,
         k,
         n_effective: n_eff,
+        channels: per,
         aic: 2.0 * k as f64 - 2.0 * ll,
         bic: k as f64 * n_eff.max(1.0).ln() - 2.0 * ll,
         formula: INFORMATION_FORMULA.into(),

@@ -249,6 +249,27 @@ impl ParamLayout {
         v
     }
 
+    /// The parameter vector of `model` where it has the parameter, else of `fallback` (a warm
+    /// start from a simpler structure: its gains and `Tr`, the free parameters it lacks at the
+    /// template's values).
+    pub fn pack_model_or(&self, model: &ModelFile, fallback: &ModelFile) -> Vec<f64> {
+        let mut v = self.pack(&model.controller.gains, model.controller.reaction_time_s);
+        if self.has_free() {
+            let mut json = serde_json::to_value(model).unwrap_or_default();
+            let mut fb = serde_json::to_value(fallback).unwrap_or_default();
+            for (s, x) in self.slots.iter().zip(v.iter_mut()) {
+                if let Slot::Free { index } = *s {
+                    let p = &self.free[index].path;
+                    let got = super::free::lookup(&mut json, p).ok().and_then(|y| y.as_f64());
+                    if let Some(y) = got.or_else(|| super::free::lookup(&mut fb, p).ok().and_then(|y| y.as_f64())) {
+                        *x = y;
+                    }
+                }
+            }
+        }
+        v
+    }
+
     /// Gains per segment and the reaction time from a parameter vector.
     pub fn unpack(&self, values: &[f64]) -> (Vec<Gains>, f64) {
         let mut gains = vec![Gains { kp_low: 0.0, kd_low: 0.0, kp_high: 0.0, kd_high: 0.0 }; self.n_segments];

@@ -9,6 +9,7 @@
 pub mod free;
 pub mod identify;
 pub mod layout;
+pub mod lm;
 pub mod optimize;
 pub mod problem;
 
@@ -33,6 +34,11 @@ use std::time::Instant;
 pub const COST_DEFINITION: &str =
     "sum over angle channels of w_c * RMSE_c / max(peak |y_c|, 1 deg), samples from onset to onset + window_s, missing samples left out";
 
+/// The fit's simulations give up after this many contact or belt switches (the candidate then
+/// costs the most): a wall that is touched and left more often than this within one trial is a
+/// chattering, damper-dominated contact, not a body a volunteer has.
+pub const MAX_SWITCHES: u32 = 400;
+
 /// Everything that determines a fit's numbers (hashed into every output).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct FitSettings {
@@ -49,6 +55,17 @@ pub struct FitSettings {
     /// Free parameters of the template beyond the gains and `Tr` (its `fit.free` block).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub free: Vec<free::FreeParam>,
+    /// Scale the template to each trial's subject (`subject.mass_kg`, `subject.height_cm`) by the
+    /// rule of `extensions.md` before fitting (`--scale-by-subject`); trials without both are
+    /// refused.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub scale_by_subject: bool,
+    /// A folder of earlier fits (of a simpler structure, e.g. the previous step of a ladder)
+    /// whose fit file of each trial is a warm start: its gains, `Tr` and whatever free
+    /// parameters it has; the added parameters start at the template's values. The warm file's
+    /// bytes enter the fit's hash.
+    #[serde(skip)]
+    pub warm_from: Option<PathBuf>,
 }
 
 /// One channel's goodness of fit.
@@ -233,6 +250,8 @@ pub struct Job<'a> {
     /// Hash (16 hex digits) of the trial's CSV bytes, the settings, the template, the plane, the window
     /// and the occufit version.
     pub hash: String,
+    /// Warm starts: fitted models of this trial (see [`FitSettings::warm_from`]).
+    pub warm: Vec<ModelFile>,
 }
 
 fn extreme(t: &[f64], y: impl Iterator<Item = (usize, f64)>) -> (f64, f64) {
@@ -288,7 +307,7 @@ pub fn build_problem<const N: usize>(job: &Job, settings: &FitSettings) -> Resul
         out_times,
         targets,
         ParamSpace { layout, bounds: settings.bounds },
-        SimOptions::default(),
+        SimOptions { max_switches: Some(MAX_SWITCHES), ..SimOptions::default() },
     );
     problem.template_json = template_json;
     Ok(problem)
@@ -300,7 +319,16 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
     let names: Vec<String> = problem.space.layout.names().to_vec();
     // Per-trial seed: the user's seed mixed with the trial id and plane (thread-count independent).
     let seed = fnv1a(&[&settings.seed.to_le_bytes(), job.trial.id.as_bytes(), job.plane.as_str().as_bytes()]);
-    let opt = optimize::optimize(&problem, &settings.optimizer, seed).map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
+    let warm: Vec<Vec<f64>> = job
+        .warm
+        .iter()
+        .map(|m| {
+            let v = problem.space.layout.pack_model_or(m, &job.template);
+            v.iter().enumerate().map(|(i, &x)| problem.space.unit(i, x).clamp(0.0, 1.0)).collect()
+        })
+        .collect();
+    let opt = optimize::optimize_warm(&problem, &settings.optimizer, seed, &warm)
+        .map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
     let ident = identify::identify(&problem, &opt.unit, &names);
     let values = problem.space.values(&opt.unit);
     let ev = problem.evaluate_values(&values);
@@ -358,7 +386,7 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
         n_simulations: problem.evaluations(),
         wall_time_s: start.elapsed().as_secs_f64(),
         optimizer: *o,
-        optimizer_description: optimize::describe(o, problem.has_profile()),
+        optimizer_description: optimize::describe(o, problem.has_profile() && job.warm.is_empty()),
         bounds: settings.bounds,
         seed: settings.seed,
         hash: job.hash.clone(),
@@ -463,7 +491,27 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions) -> Result<Vec<Job<'a>>> {
         }
         let bytes = std::fs::read(&trial.file).map_err(|e| Error::io(&trial.file, e))?;
         for &plane in planes {
-            let template = template_for(opts.template.as_ref(), plane);
+            let mut template = template_for(opts.template.as_ref(), plane);
+            if opts.settings.scale_by_subject {
+                let (Some(mass_kg), Some(height_cm)) = (trial.subject.mass_kg, trial.subject.height_cm) else {
+                    return Err(Error::input(
+                        Diagnostic::new(&ds.dir.join("dataset.json"), format!("trial {}: --scale-by-subject needs subject.mass_kg and subject.height_cm", trial.id))
+                            .field("subject"),
+                    ));
+                };
+                template = crate::modelfile::scale_to_subject(&template, mass_kg, height_cm / 100.0);
+                template.fit = None;
+            }
+            let mut warm = Vec::new();
+            let mut warm_bytes = Vec::new();
+            if let Some(dir) = &opts.settings.warm_from {
+                let f = fit_file(dir, ds, &trial.id, plane);
+                if let Ok(text) = std::fs::read_to_string(&f) {
+                    let m = ModelFile::from_json_str(&text, &f)?;
+                    warm_bytes.extend_from_slice(text.as_bytes());
+                    warm.push(m);
+                }
+            }
             let (onset_s, src) = trial.onset_s(plane).ok_or_else(|| {
                 Error::input(Diagnostic::new(
                     &trial.file,
@@ -471,8 +519,8 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions) -> Result<Vec<Job<'a>>> {
                 ))
             })?;
             let settings_json = serde_json::to_string(&(&opts.settings, &template, plane, window)).map_err(|e| Error::Invalid(e.to_string()))?;
-            let hash = format!("{:016x}", fnv1a(&[&bytes, settings_json.as_bytes(), env!("CARGO_PKG_VERSION").as_bytes()]));
-            v.push(Job { trial, plane, template, onset_s, onset_source: src, window_s: window, file: fit_file(&opts.out_dir, ds, &trial.id, plane), hash });
+            let hash = format!("{:016x}", fnv1a(&[&bytes, settings_json.as_bytes(), env!("CARGO_PKG_VERSION").as_bytes(), &warm_bytes]));
+            v.push(Job { trial, plane, template, onset_s, onset_source: src, window_s: window, file: fit_file(&opts.out_dir, ds, &trial.id, plane), hash, warm });
         }
     }
     Ok(v)

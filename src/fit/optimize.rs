@@ -281,3 +281,42 @@ pub fn optimize_full<const N: usize>(problem: &TrialProblem<N>, settings: &Optim
     }
     Ok(best.expect("at least one start"))
 }
+
+/// [`optimize`] with warm starts (unit-cube points, e.g. a simpler structure's optimum with the
+/// added parameters at their no-effect values). Where the profile applies and no warm start is
+/// given this is [`optimize`]; otherwise [`optimize_local`].
+pub fn optimize_warm<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerSettings, seed: u64, warm: &[Vec<f64>]) -> Result<Optimum, ArgminError> {
+    if problem.has_profile() && warm.is_empty() {
+        optimize(problem, settings, seed)
+    } else {
+        optimize_local(problem, settings, seed, warm)
+    }
+}
+
+/// The search of problems without the profile (free extension parameters, lags, contacts, an
+/// imperfect internal model): argmin's particle swarm over the unit cube gives candidates; the
+/// warm starts and the `polish_starts` best distinct candidates are each polished by the bounded,
+/// re-weighted Levenberg-Marquardt of [`super::lm`] (in parallel, results in start order); the
+/// best is returned. The result is never worse than the best warm start.
+pub fn optimize_local<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerSettings, seed: u64, warm: &[Vec<f64>]) -> Result<Optimum, ArgminError> {
+    let d = problem.space.dim();
+    let mut starts: Vec<Vec<f64>> = warm.iter().map(|w| w.iter().map(|x| x.clamp(0.0, 1.0)).collect()).collect();
+    if settings.particles > 0 && settings.iterations > 0 {
+        let rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
+        let pso = ParticleSwarm::new((vec![0.0; d], vec![1.0; d]), settings.particles).with_rng_generator(rng);
+        let res = Executor::new(UnitCost(problem), pso).configure(|s| s.max_iters(settings.iterations)).run()?;
+        starts.extend(distinct_starts(swarm_candidates(res.state()), settings.polish_starts));
+    }
+    if starts.is_empty() {
+        starts.push(vec![0.5; d]);
+    }
+    let lm = super::lm::LmSettings { max_iters: (settings.polish_iterations / 15).max(5) as usize, ..Default::default() };
+    let outs: Vec<Optimum> = starts.par_iter().map(|s| super::lm::polish(problem, s, &lm)).collect();
+    let mut best: Option<Optimum> = None;
+    for o in outs {
+        if best.as_ref().is_none_or(|x| o.cost < x.cost) {
+            best = Some(o);
+        }
+    }
+    Ok(best.expect("at least one start"))
+}

@@ -263,6 +263,18 @@ fn inside_band_counts(values: &[f64], lower: &[Option<f64>], upper: &[Option<f64
     (inside, count)
 }
 
+/// The median and quartiles of `values` on a linear scale (a reaction time, a weight, a free
+/// parameter searched linearly); `iqr_ln` then holds the linear q75 - q25.
+pub fn summarize_linear(name: &str, values: &[f64]) -> Result<ParameterSummary> {
+    if values.is_empty() || values.iter().any(|v| !v.is_finite()) {
+        return Err(Error::Invalid(format!("parameter {name}: expected finite values to summarise, got {values:?}")));
+    }
+    let mut v = values.to_vec();
+    v.sort_by(|a, b| a.total_cmp(b));
+    let (q25, q50, q75) = (quantile_sorted(&v, 0.25), quantile_sorted(&v, 0.5), quantile_sorted(&v, 0.75));
+    Ok(ParameterSummary { name: name.into(), value: q50, q25, q75, iqr_ln: q75 - q25, n: values.len() })
+}
+
 /// The median (in ln space) and quartiles of positive `values`.
 pub fn summarize_ln(name: &str, values: &[f64]) -> Result<ParameterSummary> {
     if values.is_empty() || values.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
@@ -480,8 +492,14 @@ pub struct DefaultsOptions {
     pub window_s: Option<f64>,
     /// How the types' representatives are chosen.
     pub bounds: RepresentativeBounds,
-    /// Settings of the corridor fits (the seed, bounds and optimiser of `occufit fit`).
+    /// Settings of the corridor fits (the seed, bounds and optimiser of `occufit fit`; with a
+    /// structure, its free parameters).
     pub settings: FitSettings,
+    /// The model structure of the sets (a template with extension blocks, e.g. the structure
+    /// `occufit compare` chose); `None`: the structure of the individual fits without free
+    /// parameters. The corridor fits free what `settings.free` names; the fit summaries take
+    /// the median of every fitted parameter, free ones included.
+    pub structure: Option<ModelFile>,
 }
 
 fn model_json(m: &ModelFile) -> Result<serde_json::Value> {
@@ -518,14 +536,20 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
     let mut pulses = Vec::new();
     let mut all_types = Vec::new();
     for (&plane, fits) in ds.maneuver.planes().iter().zip(&fits_by_plane) {
-        let template = match fits.first() {
-            Some(f) => {
+        let template = match (&opts.structure, fits.first()) {
+            (Some(t), _) => {
+                let mut m = t.clone();
+                m.fit = None;
+                m.controller.onset_s = None;
+                m
+            }
+            (None, Some(f)) => {
                 let mut m = f.model.clone();
                 m.fit = None;
                 m.controller.onset_s = None;
                 m
             }
-            None => template_for(None, plane),
+            (None, None) => template_for(None, plane),
         };
         let fw: FitWindows = fits.iter().map(|f| (f.record.trial_id.clone(), (f.record.onset_s, f.record.window_s))).collect();
         let types = dataset_types(ds, plane, window_s, &fw, opts.bounds)?;
@@ -547,6 +571,7 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                     window_s,
                     file: opts.fits_dir.join(format!("{id}.json")),
                     hash: format!("{:016x}", fnv1a(&[format!("{:?}", trial.angles).as_bytes(), format!("{:?}", trial.accel_x_mps2).as_bytes()])),
+                    warm: Vec::new(),
                 };
                 let settings = FitSettings { window_s: Some(window_s), ..opts.settings.clone() };
                 let fit = fit_job(&job, &settings, &ds.name)?;
@@ -566,20 +591,26 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
             if members.is_empty() {
                 continue;
             }
-            let layout = ParamLayout::of_model(&template);
+            let names: Vec<String> = template.segments.iter().map(|s| s.name.clone()).collect();
+            let layout = ParamLayout::with_free(&names, if opts.structure.is_some() { &opts.settings.free } else { &[] });
             let member_values: Vec<Vec<f64>> = members.iter().map(|f| layout.pack_model(&f.model)).collect();
             let mut params = Vec::new();
             for (i, name) in layout.names().iter().enumerate() {
                 let vals: Vec<f64> = member_values.iter().map(|v| v[i]).collect();
-                params.push(summarize_ln(name, &vals)?);
+                params.push(if layout.kind(i) == crate::fit::layout::ParamKind::FreeLinear { summarize_linear(name, &vals)? } else { summarize_ln(name, &vals)? });
             }
             let values: Vec<f64> = params.iter().map(|p| p.value).collect();
-            let mut model = template.clone();
+            let mut model = if layout.has_free() {
+                crate::fit::free::with_values(&model_json(&template)?, layout.free(), &layout.free_values(&values))
+                    .map_err(|e| Error::Invalid(format!("the {} type's median free parameters make no valid model: {e}", kind.as_str())))?
+            } else {
+                template.clone()
+            };
             layout.apply(&values, &mut model);
             let ids: Vec<String> = members.iter().map(|f| f.record.trial_id.clone()).collect();
             model.fit = Some(serde_json::json!({
                 "method": "fit-summary",
-                "summary": "median of ln(value) over the individual fits of the type, exp'd; q25/q75 likewise; iqr_ln = q75 - q25 of ln(value)",
+                "summary": "median of ln(value) over the individual fits of the type, exp'd; q25/q75 likewise; iqr_ln = q75 - q25 of ln(value) (for linearly searched free parameters: median, quartiles and q75 - q25 on the linear scale)",
                 "dataset": ds.name,
                 "type": kind.as_str(),
                 "trials": ids,

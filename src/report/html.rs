@@ -255,7 +255,7 @@ pub fn build(dataset_dir: &Path, opts: &ReportOptions, obs: &dyn Observer) -> Re
             } else {
                 let d = make_defaults(
                     &ds,
-                    &DefaultsOptions { fits_dir: opts.fits_dir.clone(), window_s: None, bounds: opts.bounds, settings: FitSettings::default() },
+                    &DefaultsOptions { fits_dir: opts.fits_dir.clone(), window_s: None, bounds: opts.bounds, settings: FitSettings::default(), structure: None },
                     obs,
                 )?;
                 (d, "computed for this report (no defaults file given)".to_string())

@@ -317,6 +317,7 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
     let ts = &pulse.time_s;
     let av = &pulse.a_h_mps2;
     let mut cursor = 0usize;
+    let mut switches = 0u32;
     loop {
         // Next knot: the earlier of the static and the dynamic lists.
         let bs = knots.next_after(t);
@@ -400,6 +401,14 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
                     }
                 }
                 if let Some((th, i)) = first {
+                    switches += 1;
+                    if opts.max_switches.is_some_and(|m| switches > m) {
+                        while oi < out_times.len() {
+                            out_phi[oi] = SVector::repeat(f64::NAN);
+                            oi += 1;
+                        }
+                        return;
+                    }
                     let hs = th * hh;
                     let te = ta + hs;
                     let (ys, ks) = step(&mut rhs, &ah, &y, ta, hs, te, modes);

@@ -32,6 +32,11 @@ pub struct SimOptions {
     pub max_step_s: f64,
     /// Use the closed-form fast path when the configuration allows it.
     pub allow_fast_path: bool,
+    /// Give up after this many located contact or belt switches: the outputs from there on are
+    /// NaN. The fit sets it, so that a candidate whose contact chatters (a damper-dominated wall
+    /// touched and left thousands of times) costs the most instead of minutes; `None` (the
+    /// simulator's default) never gives up.
+    pub max_switches: Option<u32>,
 }
 
 /// Default RK4 step bound: 10 ms, one step per sample interval of 100 Hz data. Against a
@@ -42,7 +47,7 @@ pub const DEFAULT_MAX_STEP_S: f64 = 0.01;
 
 impl Default for SimOptions {
     fn default() -> Self {
-        SimOptions { max_step_s: DEFAULT_MAX_STEP_S, allow_fast_path: true }
+        SimOptions { max_step_s: DEFAULT_MAX_STEP_S, allow_fast_path: true, max_switches: None }
     }
 }
 

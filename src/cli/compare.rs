@@ -1,0 +1,114 @@
+//! `occufit compare <dataset> [--candidates ladder | --models A.json,B.json] [--out DIR]`: fit
+//! every candidate structure to every trial and let the data choose (`compare`).
+
+use crate::compare::{run_compare, Candidates, CompareFile, CompareOptions};
+use crate::error::{Error, Result};
+use std::path::PathBuf;
+
+/// Which built-in candidate set.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CandidateSet {
+    /// Base model, then + activation lag, + head reference weight, + passive joints and seat,
+    /// + belt (with a shoulder belt), + neural delay.
+    Ladder,
+}
+
+/// Arguments of `occufit compare`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Dataset folder (dataset.json plus one CSV per trial)
+    pub dataset: PathBuf,
+    /// The built-in candidates
+    #[arg(long, value_enum, default_value_t = CandidateSet::Ladder, conflicts_with = "models")]
+    pub candidates: CandidateSet,
+    /// Candidate templates instead of the ladder (comma separated model files, simplest first; each warm-started from the one before)
+    #[arg(long, value_delimiter = ',')]
+    pub models: Option<Vec<PathBuf>>,
+    /// Output folder (default: fits/<dataset folder name>/compare/)
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Fit window after onset in s (default: 1.0 braking / sled_frontal, 2.0 otherwise)
+    #[arg(long)]
+    pub window_s: Option<f64>,
+    /// Random seed of the global searches
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Scale every candidate to each trial's subject (mass_kg, height_cm in dataset.json)
+    #[arg(long)]
+    pub scale_by_subject: bool,
+    /// Worker threads (default: all cores); results do not depend on it
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Refit trials whose fits are up to date
+    #[arg(long)]
+    pub force: bool,
+    /// Fit only shard K of N of the trials, every candidate (K/N, 1-based; then `--merge`)
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<crate::fit::Shard>,
+    /// Fit nothing: build compare.json and compare.csv from the shards' fit files
+    #[arg(long, conflicts_with_all = ["shard", "force"])]
+    pub merge: bool,
+    /// No progress output
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// A plain-text table of the comparison.
+pub fn table_text(f: &CompareFile) -> String {
+    let mut s = format!("{:<12} {:>6} {:>10} {:>8} {:>8} {:>9}  {}\n", "candidate", "params", "BIC", "cost", "at bound", "predicts", "median ISO/TS 18571 (share >= 0.8 / >= 0.7)");
+    for c in &f.candidates {
+        let t = &c.totals;
+        let iso: Vec<String> =
+            t.channels.iter().map(|(n, x)| format!("{n} {:.3} ({:.0} % / {:.0} %)", x.median_iso18571, 100.0 * x.fraction_ge_0_8, 100.0 * x.fraction_ge_0_7)).collect();
+        s.push_str(&format!(
+            "{:<12} {:>6} {:>10.1} {:>8.4} {:>7.0}% {:>9}  {}{}\n",
+            c.name,
+            t.n_params_per_trial,
+            t.bic,
+            t.median_cost,
+            100.0 * t.at_bound_fraction,
+            t.prediction_mean_cost.map(|p| format!("{p:.4}")).unwrap_or_else(|| "-".into()),
+            iso.join("; "),
+            if c.name == f.chosen { "   <- chosen" } else { "" }
+        ));
+    }
+    s
+}
+
+/// Run the comparison, write its files and print the table to standard error.
+///
+/// Errors: the dataset's and the templates' input errors, a combined maneuver, failures of the
+/// fits, and I/O errors.
+pub fn run(args: Args) -> Result<()> {
+    let ds = crate::data::load_dataset(&args.dataset)?;
+    if let Some(w) = args.window_s {
+        if !(w.is_finite() && w > 0.0) {
+            return Err(Error::Invalid(format!("--window-s {w}; expected a positive number of seconds")));
+        }
+    }
+    let out_dir = args.out.clone().unwrap_or_else(|| crate::fit::default_fits_dir(&args.dataset).join("compare"));
+    let candidates = match (&args.models, args.candidates) {
+        (Some(m), _) => Candidates::Models(m.clone()),
+        (None, CandidateSet::Ladder) => Candidates::Ladder,
+    };
+    let opts = CompareOptions {
+        out_dir: out_dir.clone(),
+        candidates,
+        seed: args.seed,
+        window_s: args.window_s,
+        scale_by_subject: args.scale_by_subject,
+        threads: args.threads,
+        force: args.force,
+        shard: args.shard,
+        merge: args.merge,
+    };
+    let start = std::time::Instant::now();
+    match run_compare(&ds, &opts, &super::progress::Stderr::new(args.quiet))? {
+        Some(f) => {
+            eprint!("{}", table_text(&f));
+            eprintln!("chosen: {} ({}); in {:.1} s; results in {}", f.chosen, crate::compare::RULE, start.elapsed().as_secs_f64(), out_dir.join("compare.json").display());
+        }
+        None => eprintln!("shard fitted in {:.1} s; run `occufit compare --merge` with the same settings once every shard is done", start.elapsed().as_secs_f64()),
+    }
+    Ok(())
+}
