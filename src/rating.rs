@@ -29,7 +29,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use crate::error::{Error, Result};
-use crate::signal::interp_clamped;
+use crate::signal::{interp_clamped, lerp};
 use serde::Serialize;
 
 /// Sampling interval of the rating, 10 kHz.
@@ -139,7 +139,29 @@ pub fn interp_linear(time_s: &[f64], values: &[f64], at_s: &[f64]) -> Vec<f64> {
     if time_s.is_empty() || values.is_empty() {
         return vec![f64::NAN; at_s.len()];
     }
-    at_s.iter().map(|&t| interp_clamped(time_s, values, t)).collect()
+    // Increasing `at_s` (the 10 kHz grid): the bracketing index only moves forward, found by a
+    // walk instead of a search per point; the same interval and formula as `interp_clamped`.
+    let n = time_s.len().min(values.len());
+    let increasing = at_s.windows(2).all(|w| w[0] <= w[1]);
+    if !increasing || n < 2 {
+        return at_s.iter().map(|&t| interp_clamped(time_s, values, t)).collect();
+    }
+    let mut i = 1;
+    at_s.iter()
+        .map(|&t| {
+            if t <= time_s[0] {
+                values[0]
+            } else if t >= time_s[n - 1] {
+                values[n - 1]
+            } else {
+                // time_s[i - 1] <= t < time_s[i], as partition_point(x <= t) gives
+                while time_s[i] <= t {
+                    i += 1;
+                }
+                lerp(time_s[i - 1], time_s[i], values[i - 1], values[i], t)
+            }
+        })
+        .collect()
 }
 
 fn check_curve(name: &str, time_s: &[f64], values: &[f64]) -> Result<()> {
@@ -287,10 +309,20 @@ fn pearson_centred(x: &[f64], y: &[f64], mx: f64, my: f64) -> f64 {
 
 /// Best shift of the phase search (spec step 2): positive `m` = left shift (`T[..N-m]` against
 /// `C[m..]`), negative = right shift (`T[m..]` against `C[..N-m]`), 0 = none.
+///
+/// Exactly the shift of the sequential search with [`pearson`]'s arithmetic on every overlap
+/// (the first shift, in the order 0, +1, -1, +2, -2, ..., whose correlation is the largest
+/// number), found without computing every overlap that way: every shift's correlation is first
+/// computed from sums (prefix sums of the globally centred curves and one dot product per
+/// shift), with a bound on how far that can be from the sequential search's own number; only the
+/// shifts that can be within the bounds of the best are then computed exactly, in order.
 pub fn best_shift(reference: &[f64], comparison: &[f64]) -> i64 {
     let n = reference.len().min(comparison.len());
     let (t, c) = (&reference[..n], &comparison[..n]);
-    // Prefix sums give the means of every overlap in O(1).
+    if n == 0 {
+        return 0;
+    }
+    // Prefix sums of the raw curves give the means of every overlap (as the exact search uses).
     let prefix = |v: &[f64]| {
         let mut p = Vec::with_capacity(v.len() + 1);
         let mut acc = 0.0;
@@ -303,23 +335,116 @@ pub fn best_shift(reference: &[f64], comparison: &[f64]) -> i64 {
     };
     let (pt, pc) = (prefix(t), prefix(c));
     let mean = |p: &[f64], a: usize, b: usize| (p[b] - p[a]) / (b - a) as f64;
-    let corr = |ta: usize, ca: usize, len: usize| pearson_centred(&t[ta..ta + len], &c[ca..ca + len], mean(&pt, ta, ta + len), mean(&pc, ca, ca + len));
-    let max_m = (n as f64 * 0.2).floor() as usize;
-    let mut best = corr(0, 0, n);
-    let mut shift = 0i64;
-    for m in 1..=max_m.min(n.saturating_sub(2)) {
-        let left = corr(0, m, n - m);
-        if left > best {
-            best = left;
-            shift = m as i64;
+    let exact = |ta: usize, ca: usize, len: usize| pearson_centred(&t[ta..ta + len], &c[ca..ca + len], mean(&pt, ta, ta + len), mean(&pc, ca, ca + len));
+    let max_m = ((n as f64 * 0.2).floor() as usize).min(n.saturating_sub(2));
+    // (ta, ca, len, shift) in the search's order.
+    let order = |s: usize| -> (usize, usize, usize, i64) {
+        if s == 0 {
+            (0, 0, n, 0)
+        } else {
+            let m = s.div_ceil(2);
+            if s % 2 == 1 {
+                (0, m, n - m, m as i64)
+            } else {
+                (m, 0, n - m, -(m as i64))
+            }
         }
-        let right = corr(m, 0, n - m);
-        if right > best {
-            best = right;
-            shift = -(m as i64);
+    };
+    let count = 1 + 2 * max_m;
+    let r0 = exact(0, 0, n);
+    if r0.is_nan() || max_m == 0 {
+        return 0;
+    }
+    let bounds = approximate_correlations(t, c, max_m);
+    // The best lower end of the approximations; every shift whose upper end is below it cannot be
+    // the maximum.
+    let lower = bounds.iter().filter(|b| b.0.is_finite() && b.1.is_finite()).map(|b| b.0 - b.1).fold(r0, f64::max);
+    let mut best = r0;
+    let mut shift = 0i64;
+    for (s, &(r, e)) in bounds.iter().enumerate().take(count).skip(1) {
+        if r.is_finite() && e.is_finite() && r + e < lower {
+            continue;
+        }
+        let (ta, ca, len, sh) = order(s);
+        let v = exact(ta, ca, len);
+        if v > best {
+            best = v;
+            shift = sh;
         }
     }
     shift
+}
+
+/// For every shift of the phase search, in its order (0, +1, -1, +2, ...), an approximation of
+/// the exact search's correlation and a bound on their difference (non-finite when the sums do
+/// not allow one).
+fn approximate_correlations(t: &[f64], c: &[f64], max_m: usize) -> Vec<(f64, f64)> {
+    let n = t.len();
+    let mt = t.iter().sum::<f64>() / n as f64;
+    let mc = c.iter().sum::<f64>() / n as f64;
+    let tc: Vec<f64> = t.iter().map(|v| v - mt).collect();
+    let cc: Vec<f64> = c.iter().map(|v| v - mc).collect();
+    let prefix2 = |v: &[f64]| {
+        let mut p = Vec::with_capacity(v.len() + 1);
+        let (mut a, mut b) = (0.0, 0.0);
+        p.push((0.0, 0.0));
+        for x in v {
+            a += x;
+            b += x * x;
+            p.push((a, b));
+        }
+        p
+    };
+    let (pt, pc) = (prefix2(&tc), prefix2(&cc));
+    let (ptt, pcc) = (pt[n].1, pc[n].1);
+    let raw_t = t.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let raw_c = c.iter().map(|v| v * v).sum::<f64>().sqrt();
+    // Rounding of a sum of n terms: at most n eps times the sum of their magnitudes; 8 for safety.
+    let gamma = 8.0 * (n as f64 + 8.0) * f64::EPSILON;
+    let one = |ta: usize, ca: usize, len: usize| -> (f64, f64) {
+        let l = len as f64;
+        let (st, stt) = (pt[ta + len].0 - pt[ta].0, pt[ta + len].1 - pt[ta].1);
+        let (sc, scc) = (pc[ca + len].0 - pc[ca].0, pc[ca + len].1 - pc[ca].1);
+        let stc = dot(&tc[ta..ta + len], &cc[ca..ca + len]);
+        let sxx = stt - st * st / l;
+        let syy = scc - sc * sc / l;
+        let sxy = stc - st * sc / l;
+        if !(sxx > 0.0 && syy > 0.0) {
+            return (f64::NAN, f64::NAN);
+        }
+        let s = (sxx * syy).sqrt();
+        let r = sxy / s;
+        let e_xy = (stt * scc).sqrt() + 3.0 * (ptt * pcc).sqrt();
+        let e_sq = 5.0 * (ptt / sxx + pcc / syy);
+        let e_raw = raw_t / sxx.sqrt() + raw_c / syy.sqrt();
+        let e = gamma * (e_xy / s + (r.abs() + 1.0) * e_sq + e_raw) + 4.0 * f64::EPSILON;
+        (r.clamp(-1.0, 1.0), e)
+    };
+    let mut out = Vec::with_capacity(1 + 2 * max_m);
+    out.push(one(0, 0, n));
+    for m in 1..=max_m {
+        out.push(one(0, m, n - m));
+        out.push(one(m, 0, n - m));
+    }
+    out
+}
+
+/// Dot product with eight interleaved accumulators.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let ac = a.chunks_exact(8);
+    let bc = b.chunks_exact(8);
+    let (ar, br) = (ac.remainder(), bc.remainder());
+    for (x, y) in ac.zip(bc) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ar.iter().zip(br) {
+        tail += x * y;
+    }
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7])) + tail
 }
 
 /// The shifted, truncated (reference, comparison) pair of a [`best_shift`] result.
@@ -364,6 +489,13 @@ pub fn dtw_band(len: usize) -> usize {
 }
 
 /// L1 norms `(||C_w - T_w||_1, ||T_w||_1)` over the DTW-warped shifted curves (spec step 3).
+///
+/// The accumulated cost is computed along anti-diagonals `d = i + j` of the band (every cell of
+/// one anti-diagonal depends only on the two before it, so a diagonal is one vectorisable loop),
+/// keeping three diagonals and one byte per cell for the traceback; the byte buffer is kept per
+/// thread and reused. Every cell does the same operations in the same order as a row-by-row
+/// recurrence (vertical, then horizontal, then diagonal predecessor, strict `<`), so the path and
+/// the norms are bit-identical to it.
 pub fn dtw_norms(reference: &[f64], comparison: &[f64]) -> (f64, f64) {
     let len = reference.len().min(comparison.len());
     if len == 0 {
@@ -371,46 +503,98 @@ pub fn dtw_norms(reference: &[f64], comparison: &[f64]) -> (f64, f64) {
     }
     let (t, c) = (&reference[..len], &comparison[..len]);
     let w = dtw_band(len).min(len - 1);
-    let width = 2 * w + 1;
-    // Row i (comparison index) holds columns j = i - w ..= i + w at offsets k = j + w - i, stored
-    // at index k + 1 of the rolling rows (index 0 and width + 1 stay infinite), so that cells
-    // outside the band or the matrix read as infinite without tests.
-    // dirs: 0 = vertical (i-1, j), 1 = horizontal (i, j-1), 2 = diagonal (i-1, j-1).
-    let mut dirs = vec![0u8; len * width];
-    let mut prev = vec![f64::INFINITY; width + 2];
-    let mut cur = vec![f64::INFINITY; width + 2];
-    for i in 0..len {
-        let j_lo = i.saturating_sub(w);
-        let j_hi = (i + w).min(len - 1);
-        let (k_lo, k_hi) = (j_lo + w - i, j_hi + w - i);
-        cur[..=k_lo].iter_mut().for_each(|v| *v = f64::INFINITY);
-        cur[k_hi + 2..].iter_mut().for_each(|v| *v = f64::INFINITY);
-        let ci = c[i];
-        let row = &mut dirs[i * width..(i + 1) * width];
-        let tj = &t[j_lo..=j_hi];
-        for (idx, &tv) in tj.iter().enumerate() {
-            let k = k_lo + idx;
-            let d = ci - tv;
-            let x = d * d;
-            // vertical (i-1, j) is offset k + 1 of the previous row, diagonal (i-1, j-1) offset k,
-            // horizontal (i, j-1) offset k - 1 of this row; each stored one further on. Ties go
-            // to vertical, then horizontal, then diagonal (dtwalign's argmin order).
-            let mut best = prev[k + 2];
-            let mut dir = 0u8;
-            let h = cur[k];
-            if h < best {
-                best = h;
-                dir = 1;
-            }
-            let g = prev[k + 1];
-            if g < best {
-                best = g;
-                dir = 2;
-            }
-            cur[k + 1] = if i == 0 && k == w { x } else { best + x };
-            row[k] = dir;
+    DTW_DIRS.with(|buf| {
+        let mut dirs = buf.borrow_mut();
+        let (num, den) = dtw_with(t, c, w, &mut dirs);
+        if dirs.len() > DTW_KEEP_BYTES {
+            *dirs = Vec::new();
         }
-        std::mem::swap(&mut prev, &mut cur);
+        (num, den)
+    })
+}
+
+/// Largest traceback buffer kept per thread between ratings (a 2 s curve at 10 kHz needs 80 MB).
+const DTW_KEEP_BYTES: usize = 128 << 20;
+
+thread_local! {
+    static DTW_DIRS: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Cell `(i, j)` (comparison index i, reference index j, `|j - i| <= w`) on anti-diagonal
+/// `d = i + j` at band offset `k = j - i + w`; the cells of a diagonal have `k` of one parity
+/// `p = (d + w) mod 2` and are stored at `q = (k - p) / 2` (0 ..= w - p), so that along a
+/// diagonal `j = h - w + p + q`, `i = h - q` with `h = (d + w - p) / 2`.
+#[inline]
+fn dtw_slot(i: usize, j: usize, w: usize) -> (usize, usize) {
+    let d = i + j;
+    let k = j + w - i;
+    (d, (k - ((d + w) & 1)) / 2)
+}
+
+fn dtw_with(t: &[f64], c: &[f64], w: usize, dirs: &mut Vec<u8>) -> (f64, f64) {
+    let len = t.len();
+    let stride = w + 1;
+    let n_diag = 2 * len - 1;
+    if dirs.len() < n_diag * stride {
+        dirs.resize(n_diag * stride, 0);
+    }
+    // The comparison reversed: along a diagonal i falls as j rises.
+    let crev: Vec<f64> = c.iter().rev().copied().collect();
+    // Three diagonals (d - 2, d - 1, d), each at positions q + 1 (position 0 and everything past
+    // the cells of the diagonal hold infinity: outside the band or the matrix).
+    let size = w + 3;
+    let mut d2 = vec![f64::INFINITY; size];
+    let mut d1 = vec![f64::INFINITY; size];
+    let mut d0 = vec![f64::INFINITY; size];
+    for d in 0..n_diag {
+        let p = (d + w) & 1;
+        let h = (d + w - p) / 2;
+        // valid q: i = h - q in [0, len - 1], j = h - w + p + q in [0, len - 1], q in [0, w - p]
+        let q_lo = h.saturating_sub(len - 1).max((w - p).saturating_sub(h));
+        let q_hi = h.min(w - p).min((len - 1 + w - p).saturating_sub(h));
+        // Only the positions outside this diagonal's cells need resetting (the rest is written).
+        let (a, b) = if q_lo <= q_hi { (q_lo + 1, q_hi + 2) } else { (size, size) };
+        d0[..a].iter_mut().for_each(|v| *v = f64::INFINITY);
+        d0[b..].iter_mut().for_each(|v| *v = f64::INFINITY);
+        if q_lo <= q_hi {
+            let n = q_hi - q_lo + 1;
+            let j0 = h + p + q_lo - w;
+            let i0 = h - q_lo; // i of the first cell; crev index len - 1 - i rises with q
+            let tj = &t[j0..j0 + n];
+            let ci = &crev[len - 1 - i0..len - 1 - i0 + n];
+            // vertical (i - 1, j) is at q + p of diagonal d - 1, horizontal (i, j - 1) at
+            // q + p - 1, diagonal (i - 1, j - 1) at q of diagonal d - 2 (positions one further).
+            let vs = &d1[q_lo + p + 1..q_lo + p + 1 + n];
+            let hs = &d1[q_lo + p..q_lo + p + n];
+            let gs = &d2[q_lo + 1..q_lo + 1 + n];
+            let out = &mut d0[q_lo + 1..q_lo + 1 + n];
+            let dr = &mut dirs[d * stride + q_lo..d * stride + q_lo + n];
+            for q in 0..n {
+                let diff = ci[q] - tj[q];
+                let x = diff * diff;
+                let mut best = vs[q];
+                let mut dir = 0u8;
+                let hv = hs[q];
+                if hv < best {
+                    best = hv;
+                    dir = 1;
+                }
+                let g = gs[q];
+                if g < best {
+                    best = g;
+                    dir = 2;
+                }
+                out[q] = best + x;
+                dr[q] = dir;
+            }
+            if d == 0 {
+                // (0, 0): the start of every path.
+                let diff = c[0] - t[0];
+                d0[q_lo + 1] = diff * diff;
+            }
+        }
+        std::mem::swap(&mut d2, &mut d1);
+        std::mem::swap(&mut d1, &mut d0);
     }
     let (mut i, mut j) = (len - 1, len - 1);
     let (mut num, mut den) = (0.0, 0.0);
@@ -420,8 +604,8 @@ pub fn dtw_norms(reference: &[f64], comparison: &[f64]) -> (f64, f64) {
         if i == 0 && j == 0 {
             break;
         }
-        let k = j + w - i;
-        match dirs[i * width + k] {
+        let (d, q) = dtw_slot(i, j, w);
+        match dirs[d * stride + q] {
             0 => i -= 1,
             1 => j -= 1,
             _ => {
@@ -498,6 +682,185 @@ pub fn slope_score(reference: &[f64], comparison: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The sequential phase search (every overlap computed with `pearson_centred`): the reference
+    /// of [`best_shift`].
+    /// Best shift of the phase search (spec step 2): positive `m` = left shift (`T[..N-m]` against
+    /// `C[m..]`), negative = right shift (`T[m..]` against `C[..N-m]`), 0 = none.
+    pub fn best_shift_reference(reference: &[f64], comparison: &[f64]) -> i64 {
+        let n = reference.len().min(comparison.len());
+        let (t, c) = (&reference[..n], &comparison[..n]);
+        // Prefix sums give the means of every overlap in O(1).
+        let prefix = |v: &[f64]| {
+            let mut p = Vec::with_capacity(v.len() + 1);
+            let mut acc = 0.0;
+            p.push(0.0);
+            for x in v {
+                acc += x;
+                p.push(acc);
+            }
+            p
+        };
+        let (pt, pc) = (prefix(t), prefix(c));
+        let mean = |p: &[f64], a: usize, b: usize| (p[b] - p[a]) / (b - a) as f64;
+        let corr = |ta: usize, ca: usize, len: usize| pearson_centred(&t[ta..ta + len], &c[ca..ca + len], mean(&pt, ta, ta + len), mean(&pc, ca, ca + len));
+        let max_m = (n as f64 * 0.2).floor() as usize;
+        let mut best = corr(0, 0, n);
+        let mut shift = 0i64;
+        for m in 1..=max_m.min(n.saturating_sub(2)) {
+            let left = corr(0, m, n - m);
+            if left > best {
+                best = left;
+                shift = m as i64;
+            }
+            let right = corr(m, 0, n - m);
+            if right > best {
+                best = right;
+                shift = -(m as i64);
+            }
+        }
+        shift
+    }
+
+    /// The row-by-row DTW: the reference of [`dtw_norms`].
+    /// L1 norms `(||C_w - T_w||_1, ||T_w||_1)` over the DTW-warped shifted curves (spec step 3).
+    pub fn dtw_norms_rows(reference: &[f64], comparison: &[f64]) -> (f64, f64) {
+        let len = reference.len().min(comparison.len());
+        if len == 0 {
+            return (0.0, 0.0);
+        }
+        let (t, c) = (&reference[..len], &comparison[..len]);
+        let w = dtw_band(len).min(len - 1);
+        let width = 2 * w + 1;
+        // Row i (comparison index) holds columns j = i - w ..= i + w at offsets k = j + w - i, stored
+        // at index k + 1 of the rolling rows (index 0 and width + 1 stay infinite), so that cells
+        // outside the band or the matrix read as infinite without tests.
+        // dirs: 0 = vertical (i-1, j), 1 = horizontal (i, j-1), 2 = diagonal (i-1, j-1).
+        let mut dirs = vec![0u8; len * width];
+        let mut prev = vec![f64::INFINITY; width + 2];
+        let mut cur = vec![f64::INFINITY; width + 2];
+        for i in 0..len {
+            let j_lo = i.saturating_sub(w);
+            let j_hi = (i + w).min(len - 1);
+            let (k_lo, k_hi) = (j_lo + w - i, j_hi + w - i);
+            cur[..=k_lo].iter_mut().for_each(|v| *v = f64::INFINITY);
+            cur[k_hi + 2..].iter_mut().for_each(|v| *v = f64::INFINITY);
+            let ci = c[i];
+            let row = &mut dirs[i * width..(i + 1) * width];
+            let tj = &t[j_lo..=j_hi];
+            for (idx, &tv) in tj.iter().enumerate() {
+                let k = k_lo + idx;
+                let d = ci - tv;
+                let x = d * d;
+                // vertical (i-1, j) is offset k + 1 of the previous row, diagonal (i-1, j-1) offset k,
+                // horizontal (i, j-1) offset k - 1 of this row; each stored one further on. Ties go
+                // to vertical, then horizontal, then diagonal (dtwalign's argmin order).
+                let mut best = prev[k + 2];
+                let mut dir = 0u8;
+                let h = cur[k];
+                if h < best {
+                    best = h;
+                    dir = 1;
+                }
+                let g = prev[k + 1];
+                if g < best {
+                    best = g;
+                    dir = 2;
+                }
+                cur[k + 1] = if i == 0 && k == w { x } else { best + x };
+                row[k] = dir;
+            }
+            std::mem::swap(&mut prev, &mut cur);
+        }
+        let (mut i, mut j) = (len - 1, len - 1);
+        let (mut num, mut den) = (0.0, 0.0);
+        loop {
+            num += (c[i] - t[j]).abs();
+            den += t[j].abs();
+            if i == 0 && j == 0 {
+                break;
+            }
+            let k = j + w - i;
+            match dirs[i * width + k] {
+                0 => i -= 1,
+                1 => j -= 1,
+                _ => {
+                    i -= 1;
+                    j -= 1;
+                }
+            }
+        }
+        (num, den)
+    }
+
+    fn curve(kind: u8, n: usize, a: f64, b: f64, seed: u64) -> Vec<f64> {
+        let mut s = seed | 1;
+        let mut noise = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        (0..n)
+            .map(|k| {
+                let x = k as f64 / n as f64;
+                match kind % 6 {
+                    0 => a * (-((x - 0.4 - 0.1 * b) / 0.15).powi(2)).exp() + 0.05 * a * noise(),
+                    1 => a * x + b, // a ramp: every shift correlates perfectly
+                    2 => {
+                        if x < 0.5 {
+                            a
+                        } else {
+                            b
+                        }
+                    } // a step: ties and constant overlaps
+                    3 => (a * 20.0 * x).sin() * b + 3.0, // periodic: several equal maxima
+                    4 => ((a * 1e3 * x).round() / 1e3) + b, // quantised
+                    _ => a * noise() + b * 100.0, // noise on a large offset
+                }
+            })
+            .collect()
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { cases: 160, ..Default::default() })]
+        #[test]
+        fn fast_phase_and_dtw_are_bit_identical(n in 11usize..1500, kt in 0u8..6, kc in 0u8..6, a in -5.0f64..5.0, b in -3.0f64..3.0, seed in 1u64..u64::MAX) {
+            let t = curve(kt, n, a, b, seed);
+            let c = curve(kc, n, 0.9 * a + 0.1, b - 0.2, seed.rotate_left(7));
+            proptest::prop_assert_eq!(best_shift(&t, &c), best_shift_reference(&t, &c));
+            proptest::prop_assert_eq!(best_shift(&t, &t), best_shift_reference(&t, &t));
+            let (x, y) = dtw_norms(&t, &c);
+            let (u, v) = dtw_norms_rows(&t, &c);
+            proptest::prop_assert_eq!((x.to_bits(), y.to_bits()), (u.to_bits(), v.to_bits()));
+        }
+
+        #[test]
+        fn resampling_walk_equals_search(n in 2usize..200, step in 0.0007f64..0.013, from in -0.05f64..0.05, seed in 1u64..u64::MAX) {
+            let ts: Vec<f64> = (0..n).map(|k| k as f64 * step + (k * k) as f64 * 1e-6).collect();
+            let vs = curve(0, n, 3.0, 0.1, seed);
+            let grid: Vec<f64> = (0..(n as f64 * step / 1e-4) as usize + 300).map(|k| from + k as f64 * 1e-4).collect();
+            let fast = interp_linear(&ts, &vs, &grid);
+            for (g, f) in grid.iter().zip(&fast) {
+                proptest::prop_assert_eq!(f.to_bits(), interp_clamped(&ts, &vs, *g).to_bits());
+            }
+        }
+    }
+
+    #[test]
+    fn fast_paths_are_bit_identical_at_10khz() {
+        // A 1 s pair at 10 kHz, as the report rates (the band is 1000 samples wide).
+        for (n, seed) in [(10_001usize, 3u64), (4_321, 5), (12, 7)] {
+            let t = curve(0, n, 12.0, 0.3, seed);
+            let c = curve(0, n, 11.0, 0.6, seed + 1);
+            assert_eq!(best_shift(&t, &c), best_shift_reference(&t, &c));
+            let s = best_shift(&t, &c);
+            let (ts, cs) = shifted(&t, &c, s);
+            let (x, y) = dtw_norms(ts, cs);
+            let (u, v) = dtw_norms_rows(ts, cs);
+            assert_eq!((x.to_bits(), y.to_bits()), (u.to_bits(), v.to_bits()));
+        }
+    }
 
     #[test]
     fn identical_curves_are_excellent() {
