@@ -401,11 +401,16 @@ fn approximate_correlations(t: &[f64], c: &[f64], max_m: usize) -> Vec<(f64, f64
     let raw_c = c.iter().map(|v| v * v).sum::<f64>().sqrt();
     // Rounding of a sum of n terms: at most n eps times the sum of their magnitudes; 8 for safety.
     let gamma = 8.0 * (n as f64 + 8.0) * f64::EPSILON;
+    // Every lagged dot product at once by FFT: lagged[m] = sum_i tc[i] cc[i + m] (left shift m),
+    // lagged[size - m] = sum_i tc[i + m] cc[i] (right shift m); zero padding to size >= 2 n makes
+    // the circular correlation the linear one.
+    let size = (2 * n).next_power_of_two();
+    let lagged = cross_correlation(&tc, &cc, size);
     let one = |ta: usize, ca: usize, len: usize| -> (f64, f64) {
         let l = len as f64;
         let (st, stt) = (pt[ta + len].0 - pt[ta].0, pt[ta + len].1 - pt[ta].1);
         let (sc, scc) = (pc[ca + len].0 - pc[ca].0, pc[ca + len].1 - pc[ca].1);
-        let stc = dot(&tc[ta..ta + len], &cc[ca..ca + len]);
+        let stc = if ta == 0 { lagged[ca] } else { lagged[size - ta] };
         let sxx = stt - st * st / l;
         let syy = scc - sc * sc / l;
         let sxy = stc - st * sc / l;
@@ -414,6 +419,7 @@ fn approximate_correlations(t: &[f64], c: &[f64], max_m: usize) -> Vec<(f64, f64
         }
         let s = (sxx * syy).sqrt();
         let r = sxy / s;
+        // the FFT's rounding: a few eps log2(size) times the norms' product, well inside 3 n eps.
         let e_xy = (stt * scc).sqrt() + 3.0 * (ptt * pcc).sqrt();
         let e_sq = 5.0 * (ptt / sxx + pcc / syy);
         let e_raw = raw_t / sxx.sqrt() + raw_c / syy.sqrt();
@@ -429,22 +435,28 @@ fn approximate_correlations(t: &[f64], c: &[f64], max_m: usize) -> Vec<(f64, f64
     out
 }
 
-/// Dot product with eight interleaved accumulators.
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 8];
-    let ac = a.chunks_exact(8);
-    let bc = b.chunks_exact(8);
-    let (ar, br) = (ac.remainder(), bc.remainder());
-    for (x, y) in ac.zip(bc) {
-        for k in 0..8 {
-            acc[k] += x[k] * y[k];
-        }
+/// `r[m] = sum_i a[i] b[(i + m) mod size]` for `a`, `b` zero-padded to `size` (a power of two),
+/// by FFT: `r = IFFT(conj(FFT a) FFT b) / size`.
+fn cross_correlation(a: &[f64], b: &[f64], size: usize) -> Vec<f64> {
+    use rustfft::num_complex::Complex64;
+    let mut planner = rustfft::FftPlanner::<f64>::new();
+    let fwd = planner.plan_fft_forward(size);
+    let inv = planner.plan_fft_inverse(size);
+    // Both real signals in one complex transform: z = a + i b, A = (Z + conj Z(-k)) / 2,
+    // B = (Z - conj Z(-k)) / (2 i).
+    let mut z: Vec<Complex64> = (0..size).map(|k| Complex64::new(a.get(k).copied().unwrap_or(0.0), b.get(k).copied().unwrap_or(0.0))).collect();
+    fwd.process(&mut z);
+    let mut prod = vec![Complex64::new(0.0, 0.0); size];
+    for k in 0..size {
+        let zk = z[k];
+        let zm = z[(size - k) % size].conj();
+        let fa = (zk + zm) * 0.5;
+        let fb = (zk - zm) * Complex64::new(0.0, -0.5);
+        prod[k] = fa.conj() * fb;
     }
-    let mut tail = 0.0;
-    for (x, y) in ar.iter().zip(br) {
-        tail += x * y;
-    }
-    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7])) + tail
+    inv.process(&mut prod);
+    let scale = 1.0 / size as f64;
+    prod.iter().map(|v| v.re * scale).collect()
 }
 
 /// The shifted, truncated (reference, comparison) pair of a [`best_shift`] result.
