@@ -443,32 +443,50 @@ impl PlaneBasis {
     /// ISO/TS 18571 ratings against the corridor curve `p` and the inside-band fractions.
     pub fn rate(&self, resp: &Response, p: f64) -> Result<SetRatings> {
         let r = self.window_idx();
+        // Per channel (in parallel, each a 10 kHz rating): the rating and the inside-band counts.
+        let per_channel = self
+            .corridors
+            .par_iter()
+            .map(|c| {
+                let y = resp.channels.get(&c.channel).ok_or_else(|| Error::Invalid(format!("the response has no channel `{}`", c.channel)))?;
+                let target = corridor_curve(c, p);
+                let (mut tt, mut ty, mut cy) = (Vec::new(), Vec::new(), Vec::new());
+                for i in r.clone() {
+                    if let Some(v) = target[i] {
+                        tt.push(self.time_s[i]);
+                        ty.push(v);
+                        cy.push(y[i]);
+                    }
+                }
+                let rating = rate((&tt, &ty), (&tt, &cy))?;
+                let lo = corridor_curve(c, 0.16);
+                let hi = corridor_curve(c, 0.84);
+                let (a, b) = inside_band_counts(&y[r.clone()], &lo[r.clone()], &hi[r.clone()]);
+                Ok((c.channel.clone(), Rating::from(&rating), a, b))
+            })
+            .collect::<Result<Vec<_>>>()?;
         let mut ratings = BTreeMap::new();
         let mut per = BTreeMap::new();
         let (mut inside, mut count) = (0, 0);
-        for c in &self.corridors {
-            let y = resp.channels.get(&c.channel).ok_or_else(|| Error::Invalid(format!("the response has no channel `{}`", c.channel)))?;
-            let target = corridor_curve(c, p);
-            let (mut tt, mut ty, mut cy) = (Vec::new(), Vec::new(), Vec::new());
-            for i in r.clone() {
-                if let Some(v) = target[i] {
-                    tt.push(self.time_s[i]);
-                    ty.push(v);
-                    cy.push(y[i]);
-                }
-            }
-            let rating = rate((&tt, &ty), (&tt, &cy))?;
-            ratings.insert(c.channel.clone(), Rating::from(&rating));
-            let lo = corridor_curve(c, 0.16);
-            let hi = corridor_curve(c, 0.84);
-            let (a, b) = inside_band_counts(&y[r.clone()], &lo[r.clone()], &hi[r.clone()]);
+        for (channel, rating, a, b) in per_channel {
+            ratings.insert(channel.clone(), rating);
             inside += a;
             count += b;
-            per.insert(c.channel.clone(), if b > 0 { a as f64 / b as f64 } else { f64::NAN });
+            per.insert(channel, if b > 0 { a as f64 / b as f64 } else { f64::NAN });
         }
         let frac = if count > 0 { inside as f64 / count as f64 } else { f64::NAN };
         Ok((ratings, frac, per))
     }
+}
+
+/// A default set before it is simulated and rated.
+struct SetSpec {
+    kind: OccupantType,
+    method: &'static str,
+    model: ModelFile,
+    p: f64,
+    trials: Vec<String>,
+    parameters: Vec<ParameterSummary>,
 }
 
 /// How `occufit defaults` runs.
@@ -531,8 +549,9 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
         let types = dataset_types(ds, plane, window_s, &fw, opts.bounds)?;
         let basis = plane_basis(ds, plane, &template, window_s)?;
         pulses.push(RepresentativePulse { plane, time_s: basis.time_s.clone(), a_h_mps2: basis.pulse.a_h_mps2.clone() });
-        // (a) corridor fits, in parallel.
-        let mut corridor_sets: Vec<Option<DefaultSet>> = OccupantType::ALL
+        // (a) corridor fits, in parallel: the fitted models.
+        obs.start(&format!("default sets ({})", plane.as_str()), 2 * OccupantType::ALL.len() as u64);
+        let corridor_models: Vec<ModelFile> = OccupantType::ALL
             .par_iter()
             .map(|&kind| {
                 let p = target_probability(kind, basis.load_direction);
@@ -552,18 +571,18 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                 let fit = fit_job(&job, &settings, &ds.name)?;
                 let mut model = fit.model.clone();
                 model.controller.onset_s = None;
-                basis.default_set(kind, "corridor-fit", plane, &model, p, Vec::new(), Vec::new())
+                obs.item_done(&format!("{} corridor-fit", kind.as_str()));
+                Ok(model)
             })
-            .collect::<Result<Vec<_>>>()?
-            .into_iter()
-            .map(Some)
-            .collect();
-        for kind in OccupantType::ALL {
+            .collect::<Result<Vec<_>>>()?;
+        // (b) per type the corridor fit, then the summary of the individual fits of that type.
+        let mut specs: Vec<SetSpec> = Vec::new();
+        for (kind, corridor_model) in OccupantType::ALL.into_iter().zip(corridor_models) {
             let p = target_probability(kind, basis.load_direction);
-            sets.extend(corridor_sets[kind as usize].take());
-            // (b) summary of the individual fits of this type.
+            specs.push(SetSpec { kind, method: "corridor-fit", model: corridor_model, p, trials: Vec::new(), parameters: Vec::new() });
             let members: Vec<&TrialFit> = fits.iter().filter(|f| types.type_of(&f.record.trial_id) == Some(kind)).collect();
             if members.is_empty() {
+                obs.item_done(&format!("{} fit-summary (no trials)", kind.as_str()));
                 continue;
             }
             let layout = ParamLayout::of_model(&template);
@@ -585,8 +604,22 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                 "trials": ids,
                 "parameters": params,
             }));
-            sets.push(basis.default_set(kind, "fit-summary", plane, &model, p, ids, params)?);
+            specs.push(SetSpec { kind, method: "fit-summary", model, p, trials: ids, parameters: params });
         }
+        // (c) every set simulated once under the representative pulse and rated, in parallel
+        // (results in the order above).
+        let plane_sets = specs
+            .into_par_iter()
+            .map(|s| {
+                let set = basis.default_set(s.kind, s.method, plane, &s.model, s.p, s.trials, s.parameters);
+                if s.method == "fit-summary" {
+                    obs.item_done(&format!("{} fit-summary", s.kind.as_str()));
+                }
+                set
+            })
+            .collect::<Result<Vec<_>>>()?;
+        obs.finish();
+        sets.extend(plane_sets);
         all_types.push(PlaneTypes { plane, load_direction: basis.load_direction, types });
     }
     Ok(DefaultsFile {

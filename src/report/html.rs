@@ -203,23 +203,31 @@ fn trial_report(ds: &Dataset, f: &TrialFit, kind: Option<OccupantType>) -> Resul
     model.controller.onset_s = Some(r.onset_s);
     let sim = simulate(&model, &pulse, &times, &SimOptions::default())?;
     let win = preprocess::window_range(&times, r.onset_s, r.window_s);
+    // The channels' ratings in parallel (each is a 10 kHz DTW); collected in channel order.
+    let per_channel: Vec<(Option<(String, Rating)>, TraceChannel)> = sim
+        .columns
+        .par_iter()
+        .enumerate()
+        .filter_map(|(k, col)| {
+            let ch = trial.angles.iter().find(|c| &c.name == col)?;
+            let measured: Vec<Option<f64>> = ch.values_deg[from..to].to_vec();
+            let (mut tt, mut ty, mut cy) = (Vec::new(), Vec::new(), Vec::new());
+            for i in win.clone() {
+                if let Some(v) = measured[i] {
+                    tt.push(times[i]);
+                    ty.push(v);
+                    cy.push(sim.angles_deg[k][i]);
+                }
+            }
+            let rating = rate((&tt, &ty), (&tt, &cy)).ok().map(|rt| (col.clone(), Rating::from(&rt)));
+            Some((rating, TraceChannel { time_s: times.iter().map(|t| t - r.onset_s).collect(), measured, fitted: sim.angles_deg[k].clone() }))
+        })
+        .collect();
     let mut iso = BTreeMap::new();
     let mut traces = Vec::new();
-    for (k, col) in sim.columns.iter().enumerate() {
-        let Some(ch) = trial.angles.iter().find(|c| &c.name == col) else { continue };
-        let measured: Vec<Option<f64>> = ch.values_deg[from..to].to_vec();
-        let (mut tt, mut ty, mut cy) = (Vec::new(), Vec::new(), Vec::new());
-        for i in win.clone() {
-            if let Some(v) = measured[i] {
-                tt.push(times[i]);
-                ty.push(v);
-                cy.push(sim.angles_deg[k][i]);
-            }
-        }
-        if let Ok(rt) = rate((&tt, &ty), (&tt, &cy)) {
-            iso.insert(col.clone(), Rating::from(&rt));
-        }
-        traces.push(TraceChannel { time_s: times.iter().map(|t| t - r.onset_s).collect(), measured, fitted: sim.angles_deg[k].clone() });
+    for (rating, trace) in per_channel {
+        iso.extend(rating);
+        traces.push(trace);
     }
     Ok(TrialReport {
         id: r.trial_id.clone(),
