@@ -308,6 +308,55 @@ struct Registration<'a> {
     grid: Vec<f64>,
 }
 
+/// One warped signal as the correlation needs it: per component the deviations from the mean
+/// and their sum of squares, as [`pearson`] computes them.
+struct Centred {
+    dx: Vec<f64>,
+    dy: Vec<f64>,
+    sxx: f64,
+    syy: f64,
+}
+
+impl Centred {
+    fn of((x, y): (Vec<f64>, Vec<f64>)) -> Centred {
+        let centre = |v: Vec<f64>| {
+            let n = v.len() as f64;
+            let m = v.iter().sum::<f64>() / n;
+            let d: Vec<f64> = v.iter().map(|a| a - m).collect();
+            let mut s = 0.0;
+            for a in &d {
+                s += a * a;
+            }
+            (d, s)
+        };
+        let (dx, sxx) = centre(x);
+        let (dy, syy) = centre(y);
+        Centred { dx, dy, sxx, syy }
+    }
+
+    /// [`pearson`] of the x and of the y components against `other`'s (the same sums, in order).
+    fn pearson(&self, other: &Centred) -> (f64, f64) {
+        let cross = |a: &[f64], b: &[f64]| {
+            let mut s = 0.0;
+            for (x, y) in a.iter().zip(b) {
+                s += x * y;
+            }
+            s
+        };
+        let rx = (cross(&self.dx, &other.dx) / (self.sxx * other.sxx).sqrt()).clamp(-1.0, 1.0);
+        let ry = (cross(&self.dy, &other.dy) / (self.syy * other.syy).sqrt()).clamp(-1.0, 1.0);
+        (rx, ry)
+    }
+}
+
+/// The per-signal and per-pair parts of the registration objective at one point.
+struct RegCache {
+    penalties: Vec<f64>,
+    signals: Vec<Centred>,
+    /// `(pearson x, pearson y)` of pair `(i, j)`, `i < j`, at `i * ns + j`.
+    pairs: Vec<(f64, f64)>,
+}
+
 const WARP_LO: f64 = 0.05;
 const WARP_HI: f64 = 0.95;
 const WARP_GAP: f64 = 0.05;
@@ -344,8 +393,7 @@ impl Registration<'_> {
         let ns = self.prepared.len();
         let mut pen = 0.0;
         for sig in 0..ns {
-            let w = Pchip::new(&self.ctrl(theta, sig, 1), &self.ctrl(theta, sig, 0));
-            pen += self.grid.iter().map(|&u| (u - w.eval(u)).powi(2)).sum::<f64>();
+            pen += self.penalty_one(theta, sig);
         }
         pen = self.penalty * pen / ns as f64;
         let (xs, ys) = self.warped(theta);
@@ -356,25 +404,88 @@ impl Registration<'_> {
         1.0 - c + pen
     }
 
-    /// Central-difference gradient; one-sided next to the bounds.
-    fn gradient(&self, theta: &[f64], f0: f64) -> Vec<f64> {
-        let h = 1e-7;
-        let mut g = vec![0.0; theta.len()];
-        let mut t = theta.to_vec();
-        for i in 0..theta.len() {
-            t[i] = theta[i] + h;
-            let fp = self.objective(&t);
-            t[i] = theta[i] - h;
-            let fm = self.objective(&t);
-            t[i] = theta[i];
-            g[i] = match (fp.is_finite(), fm.is_finite()) {
-                (true, true) => (fp - fm) / (2.0 * h),
-                (true, false) => (fp - f0) / h,
-                (false, true) => (f0 - fm) / h,
-                (false, false) => 0.0,
-            };
+    /// `sum_u (u - w(u))^2` of one signal's warp.
+    fn penalty_one(&self, theta: &[f64], sig: usize) -> f64 {
+        let w = Pchip::new(&self.ctrl(theta, sig, 1), &self.ctrl(theta, sig, 0));
+        self.grid.iter().map(|&u| (u - w.eval(u)).powi(2)).sum::<f64>()
+    }
+
+    /// Everything [`Self::objective`] computes per signal and per pair at `theta`, kept so that
+    /// the objective with one signal's parameters changed needs only that signal and its pairs.
+    fn cache(&self, theta: &[f64]) -> RegCache {
+        let ns = self.prepared.len();
+        let penalties = (0..ns).map(|s| self.penalty_one(theta, s)).collect();
+        let signals: Vec<Centred> = (0..ns).map(|s| Centred::of(self.warp_one(theta, s))).collect();
+        let mut pairs = vec![(0.0, 0.0); ns * ns];
+        for i in 0..ns {
+            for j in i + 1..ns {
+                pairs[i * ns + j] = signals[i].pearson(&signals[j]);
+            }
         }
-        g
+        RegCache { penalties, signals, pairs }
+    }
+
+    /// [`Self::objective`] at `theta`, which differs from the cache's parameters only in those of
+    /// signal `sig`: the same numbers in the same order, so the same result to the bit.
+    fn objective_changed(&self, cache: &RegCache, theta: &[f64], sig: usize) -> f64 {
+        if !self.feasible(theta) {
+            return f64::INFINITY;
+        }
+        let ns = self.prepared.len();
+        let mine = self.penalty_one(theta, sig);
+        let mut pen = 0.0;
+        for s in 0..ns {
+            pen += if s == sig { mine } else { cache.penalties[s] };
+        }
+        pen = self.penalty * pen / ns as f64;
+        let changed = Centred::of(self.warp_one(theta, sig));
+        let (mut cx, mut cy) = (0.0, 0.0);
+        for i in 0..ns {
+            for j in i + 1..ns {
+                let (px, py) = if i == sig {
+                    changed.pearson(&cache.signals[j])
+                } else if j == sig {
+                    cache.signals[i].pearson(&changed)
+                } else {
+                    cache.pairs[i * ns + j]
+                };
+                cx += px;
+                cy += py;
+            }
+        }
+        let pairs = (ns * (ns - 1) / 2) as f64;
+        let c = 0.5 * (cx / pairs + cy / pairs);
+        if !c.is_finite() {
+            return f64::INFINITY;
+        }
+        1.0 - c + pen
+    }
+
+    /// Central-difference gradient; one-sided next to the bounds. A coordinate moves one
+    /// signal's warp only: each difference recomputes that signal and its pairs (from a cache of
+    /// the rest at `theta`), and the coordinates run in parallel (results in order).
+    fn gradient(&self, theta: &[f64], f0: f64) -> Vec<f64> {
+        use rayon::prelude::*;
+        let h = 1e-7;
+        let cache = self.cache(theta);
+        let per_signal = 2 * self.nw;
+        (0..theta.len())
+            .into_par_iter()
+            .map(|i| {
+                let sig = i / per_signal;
+                let mut t = theta.to_vec();
+                t[i] = theta[i] + h;
+                let fp = self.objective_changed(&cache, &t, sig);
+                t[i] = theta[i] - h;
+                let fm = self.objective_changed(&cache, &t, sig);
+                match (fp.is_finite(), fm.is_finite()) {
+                    (true, true) => (fp - fm) / (2.0 * h),
+                    (true, false) => (fp - f0) / h,
+                    (false, true) => (f0 - fm) / h,
+                    (false, false) => 0.0,
+                }
+            })
+            .collect()
     }
 
     /// BFGS from the identity warp with a backtracking (Armijo) line search that rejects
