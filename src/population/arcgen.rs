@@ -920,6 +920,31 @@ mod tests {
     }
 
     #[test]
+    fn cached_objective_is_bit_identical() {
+        // Five signals; every coordinate moved both ways: the objective from the cache equals the
+        // full one to the bit.
+        let sigs: Vec<(Vec<f64>, Vec<f64>)> = (0..5)
+            .map(|s| {
+                let x: Vec<f64> = (0..120).map(|k| k as f64 * 0.01).collect();
+                let y = x.iter().map(|t| (1.0 + 0.1 * s as f64) * (-(t - 0.5 - 0.03 * s as f64).powi(2) / 0.05).exp()).collect();
+                (x, y)
+            })
+            .collect();
+        let refs: Vec<(&[f64], &[f64])> = sigs.iter().map(|(x, y)| (x.as_slice(), y.as_slice())).collect();
+        let prepared = prepare(&refs, true).unwrap();
+        let reg = Registration { prepared: &prepared, nw: 2, n: 250, penalty: 1e-2, grid: linspace(0.0, 1.0, 250) };
+        let theta: Vec<f64> = (0..20).map(|i| [0.31, 0.68, 0.35, 0.66][i % 4] + 0.001 * i as f64).collect();
+        let cache = reg.cache(&theta);
+        for i in 0..theta.len() {
+            for h in [1e-7, -1e-7, 0.02] {
+                let mut t = theta.clone();
+                t[i] += h;
+                assert_eq!(reg.objective_changed(&cache, &t, i / 4).to_bits(), reg.objective(&t).to_bits(), "coordinate {i}, step {h}");
+            }
+        }
+    }
+
+    #[test]
     fn linspace_ends_exactly() {
         let v = linspace(0.0, 0.3, 7);
         assert_eq!(v[0], 0.0);
