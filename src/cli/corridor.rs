@@ -31,6 +31,9 @@ pub struct Args {
     /// Corridor method
     #[arg(long, value_enum, default_value_t = Method::Pointwise)]
     pub method: Method,
+    /// No progress output (arc-length)
+    #[arg(long, short)]
+    pub quiet: bool,
 }
 
 /// A positive, finite window.
@@ -59,7 +62,7 @@ pub fn run(args: Args) -> Result<()> {
             super::emit(args.out.as_deref(), &c.to_csv())
         }
         Method::ArcLength => {
-            let v = crate::population::types::dataset_arc_corridors(&ds, args.from_s, window)?;
+            let v = crate::population::types::dataset_arc_corridors_observed(&ds, args.from_s, window, &super::progress::Stderr::new(args.quiet))?;
             let mut text = serde_json::to_string_pretty(&v).map_err(|e| Error::Invalid(e.to_string()))?;
             text.push('\n');
             super::emit(args.out.as_deref(), &text)

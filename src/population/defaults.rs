@@ -571,7 +571,7 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                 let fit = fit_job(&job, &settings, &ds.name)?;
                 let mut model = fit.model.clone();
                 model.controller.onset_s = None;
-                obs.item_done(&format!("{} corridor-fit", kind.as_str()));
+                obs.item_done(&format!("{} ({}) corridor fit done", kind.as_str(), plane.as_str()));
                 Ok(model)
             })
             .collect::<Result<Vec<_>>>()?;
@@ -582,7 +582,7 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
             specs.push(SetSpec { kind, method: "corridor-fit", model: corridor_model, p, trials: Vec::new(), parameters: Vec::new() });
             let members: Vec<&TrialFit> = fits.iter().filter(|f| types.type_of(&f.record.trial_id) == Some(kind)).collect();
             if members.is_empty() {
-                obs.item_done(&format!("{} fit-summary (no trials)", kind.as_str()));
+                obs.item_done(&format!("{} ({}) fit summary: no trials of this type", kind.as_str(), plane.as_str()));
                 continue;
             }
             let layout = ParamLayout::of_model(&template);
@@ -613,7 +613,7 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
             .map(|s| {
                 let set = basis.default_set(s.kind, s.method, plane, &s.model, s.p, s.trials, s.parameters);
                 if s.method == "fit-summary" {
-                    obs.item_done(&format!("{} fit-summary", s.kind.as_str()));
+                    obs.item_done(&format!("{} ({}) fit summary done", s.kind.as_str(), plane.as_str()));
                 }
                 set
             })

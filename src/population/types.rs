@@ -347,10 +347,17 @@ pub fn dataset_corridors(ds: &Dataset, from_s: f64, to_s: f64) -> Result<Corrido
 /// warp control points, penalty 0.01, one standard deviation) of every angle channel over
 /// `[from_s, to_s]` s from onset: `{"<channel>": {"average", "inner", "outer"}}` as `[t, y]` pairs.
 pub fn dataset_arc_corridors(ds: &Dataset, from_s: f64, to_s: f64) -> Result<serde_json::Value> {
+    dataset_arc_corridors_observed(ds, from_s, to_s, &crate::observe::Silent)
+}
+
+/// [`dataset_arc_corridors`] telling `obs` when each channel is done.
+pub fn dataset_arc_corridors_observed(ds: &Dataset, from_s: f64, to_s: f64, obs: &dyn crate::observe::Observer) -> Result<serde_json::Value> {
     use crate::population::arcgen::{arcgen_series, ArcgenOptions};
     use rayon::prelude::*;
+    let channels = angle_channels(ds);
+    obs.start("arc-length corridors", channels.len() as u64);
     // The channels are independent: computed in parallel, inserted in channel order.
-    let corridors: Vec<(String, serde_json::Value)> = angle_channels(ds)
+    let corridors: Result<Vec<(String, serde_json::Value)>> = channels
         .into_par_iter()
         .map(|(name, plane)| -> Result<(String, serde_json::Value)> {
             let series: Vec<Series> = aligned_channel(ds, plane, &name)?
@@ -361,10 +368,12 @@ pub fn dataset_arc_corridors(ds: &Dataset, from_s: f64, to_s: f64) -> Result<ser
                 })
                 .collect();
             let c = arcgen_series(&series, &ArcgenOptions::default())?;
+            obs.item_done(&format!("{name} arc-length corridor done"));
             Ok((name, serde_json::json!({"average": c.average, "inner": c.inner, "outer": c.outer})))
         })
-        .collect::<Result<_>>()?;
-    Ok(serde_json::Value::Object(corridors.into_iter().collect()))
+        .collect();
+    obs.finish();
+    Ok(serde_json::Value::Object(corridors?.into_iter().collect()))
 }
 
 /// A plain-text table of the types.

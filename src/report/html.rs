@@ -272,7 +272,17 @@ pub fn build(dataset_dir: &Path, opts: &ReportOptions, obs: &dyn Observer) -> Re
     };
     let window_s = fits.first().map(|f| f.record.window_s).unwrap_or(defaults.window_s);
     let types_of = |plane: Plane, id: &str| defaults.types.iter().find(|t| t.plane == plane).and_then(|t| t.types.type_of(id));
-    let trials = fits.par_iter().map(|f| trial_report(&ds, f, types_of(f.record.plane, &f.record.trial_id))).collect::<Result<Vec<_>>>()?;
+    obs.start("rating fits", fits.len() as u64);
+    let trials = fits
+        .par_iter()
+        .map(|f| {
+            let t = trial_report(&ds, f, types_of(f.record.plane, &f.record.trial_id));
+            obs.item_done(&format!("{} ({}) simulated and rated", f.record.trial_id, f.record.plane.as_str()));
+            t
+        })
+        .collect::<Result<Vec<_>>>();
+    obs.finish();
+    let trials = trials?;
     let corridors = dataset_corridors(&ds, -PLOT_PRE_ONSET_S, window_s)?;
     let default_sets = defaults
         .sets
