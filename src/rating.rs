@@ -313,8 +313,8 @@ fn pearson_centred(x: &[f64], y: &[f64], mx: f64, my: f64) -> f64 {
 /// Exactly the shift of the sequential search with [`pearson`]'s arithmetic on every overlap
 /// (the first shift, in the order 0, +1, -1, +2, -2, ..., whose correlation is the largest
 /// number), found without computing every overlap that way: every shift's correlation is first
-/// computed from sums (prefix sums of the globally centred curves and one dot product per
-/// shift), with a bound on how far that can be from the sequential search's own number; only the
+/// computed from sums (prefix sums of the globally centred curves, and every lagged dot product
+/// from one FFT), with a bound on how far that can be from the sequential search's own number; only the
 /// shifts that can be within the bounds of the best are then computed exactly, in order.
 pub fn best_shift(reference: &[f64], comparison: &[f64]) -> i64 {
     let n = reference.len().min(comparison.len());
@@ -695,10 +695,8 @@ pub fn slope_score(reference: &[f64], comparison: &[f64]) -> f64 {
 mod tests {
     use super::*;
 
-    /// The sequential phase search (every overlap computed with `pearson_centred`): the reference
-    /// of [`best_shift`].
-    /// Best shift of the phase search (spec step 2): positive `m` = left shift (`T[..N-m]` against
-    /// `C[m..]`), negative = right shift (`T[m..]` against `C[..N-m]`), 0 = none.
+    /// The sequential phase search as it was before the FFT (every overlap computed with
+    /// `pearson_centred`): the reference of [`best_shift`].
     pub fn best_shift_reference(reference: &[f64], comparison: &[f64]) -> i64 {
         let n = reference.len().min(comparison.len());
         let (t, c) = (&reference[..n], &comparison[..n]);
@@ -734,8 +732,7 @@ mod tests {
         shift
     }
 
-    /// The row-by-row DTW: the reference of [`dtw_norms`].
-    /// L1 norms `(||C_w - T_w||_1, ||T_w||_1)` over the DTW-warped shifted curves (spec step 3).
+    /// The row-by-row DTW as it was before the anti-diagonals: the reference of [`dtw_norms`].
     pub fn dtw_norms_rows(reference: &[f64], comparison: &[f64]) -> (f64, f64) {
         let len = reference.len().min(comparison.len());
         if len == 0 {
