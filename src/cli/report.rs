@@ -25,6 +25,9 @@ pub struct Args {
     /// Representatives when the default sets are computed here
     #[arg(long, value_enum, default_value_t = RepresentativeBounds::Extremes)]
     pub bounds: RepresentativeBounds,
+    /// Show a comparison of model structures (`occufit compare`'s folder) and report the chosen structure's fits (unless --fits)
+    #[arg(long, value_name = "DIR")]
+    pub compare: Option<PathBuf>,
     /// No progress output
     #[arg(long, short)]
     pub quiet: bool,
@@ -35,9 +38,13 @@ pub struct Args {
 ///
 /// Errors: the dataset's input errors, failures of the fits and default sets, and I/O errors.
 pub fn run(args: Args) -> Result<()> {
-    let fits_dir = args.fits.clone().unwrap_or_else(|| default_fits_dir(&args.dataset));
+    let chosen_fits = match &args.compare {
+        Some(dir) => Some(crate::compare::chosen_structure(dir)?.0),
+        None => None,
+    };
+    let fits_dir = args.fits.clone().or(chosen_fits).unwrap_or_else(|| default_fits_dir(&args.dataset));
     let out = args.out.clone().unwrap_or_else(|| fits_dir.join("report.html"));
-    let opts = ReportOptions { fits_dir, defaults: args.defaults.clone(), bounds: args.bounds };
+    let opts = ReportOptions { fits_dir, defaults: args.defaults.clone(), bounds: args.bounds, compare: args.compare.clone() };
     let (data, json) = write_report(&args.dataset, &opts, &out, &super::progress::Stderr::new(args.quiet))?;
     eprintln!("report of {} trials written to {} (numbers in {})", data.trials.len(), out.display(), json.display());
     Ok(())

@@ -76,25 +76,11 @@ pub fn ladder(ds: &Dataset, plane: Plane) -> (Vec<Candidate>, Vec<(String, Strin
             "+ passive stiffness of the L4/L5 joint and the backrest (stiffness, damping; at 0.30 m up the torso, 0.10 m behind its axis)"
         }
         Plane::Lateral => {
-            m.contacts = Some(
-                [("bolster_right", 0.17, 0.0), ("bolster_left", -0.17, 180.0)]
-                    .into_iter()
-                    .map(|(name, off, toward)| Contact {
-                        name: Some(name.into()),
-                        segment: torso(),
-                        at_m: 0.25,
-                        offset_m: off,
-                        toward_deg: toward,
-                        gap_m: 0.01,
-                        stiffness_n_per_m: 0.0,
-                        damping_ns_per_m: 0.0,
-                    })
-                    .collect(),
-            );
-            free.insert("contacts.bolster_right.stiffness_n_per_m".into(), json!([0.0, 200000.0]));
-            free.insert("contacts.bolster_right.damping_ns_per_m".into(), json!([0.0, 3000.0]));
-            free.insert("contacts.bolster_left.stiffness_n_per_m".into(), json!([0.0, 200000.0]));
-            "+ passive stiffness of the L4/L5 joint and the lateral supports (right: stiffness, damping; left: stiffness; 10 mm gap, 0.25 m up the torso, 0.17 m to either side)"
+            // The lateral supports of the example model (10 mm gap, 0.25 m up the torso) fitted
+            // to no stiffness in 16 of the 21 shipped lane-change trials: they are a `--models`
+            // candidate, not a ladder step; the joint's damping is what the data use.
+            free.insert("passive.torso.damping_nms_per_rad".into(), json!([0.0, 40.0]));
+            "+ passive stiffness and damping of the L4/L5 joint"
         }
     };
     out.push(step("seat", seat_desc, &m, &free));

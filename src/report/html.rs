@@ -40,6 +40,9 @@ pub struct ReportOptions {
     pub defaults: Option<PathBuf>,
     /// How the representatives are chosen when the default sets are computed for the report.
     pub bounds: RepresentativeBounds,
+    /// A comparison of model structures (`occufit compare`'s folder): the report shows it, and
+    /// default sets computed for the report use the chosen structure.
+    pub compare: Option<PathBuf>,
 }
 
 /// One fitted trial as the report shows it.
@@ -127,6 +130,9 @@ pub struct ReportData {
     pub default_sets: Vec<SetReport>,
     /// One entry per fitted trial and plane.
     pub trials: Vec<TrialReport>,
+    /// The comparison of model structures, when the report was pointed at one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub structures: Option<crate::compare::CompareFile>,
     /// Version of occufit that made the report.
     pub occufit_version: String,
 }
@@ -261,11 +267,16 @@ pub fn build(dataset_dir: &Path, opts: &ReportOptions, obs: &dyn Observer) -> Re
             if p.is_file() {
                 (DefaultsFile::load(&p)?, p.display().to_string())
             } else {
-                let d = make_defaults(
-                    &ds,
-                    &DefaultsOptions { fits_dir: opts.fits_dir.clone(), window_s: None, bounds: opts.bounds, settings: FitSettings::default(), structure: None },
-                    obs,
-                )?;
+                let mut settings = FitSettings::default();
+                let structure = match &opts.compare {
+                    Some(dir) => {
+                        let (_, t, tp) = crate::compare::chosen_structure(dir)?;
+                        crate::fit::settings_from_template(&t, &tp, &mut settings)?;
+                        Some(t)
+                    }
+                    None => None,
+                };
+                let d = make_defaults(&ds, &DefaultsOptions { fits_dir: opts.fits_dir.clone(), window_s: None, bounds: opts.bounds, settings, structure }, obs)?;
                 (d, "computed for this report (no defaults file given)".to_string())
             }
         }
@@ -320,6 +331,7 @@ pub fn build(dataset_dir: &Path, opts: &ReportOptions, obs: &dyn Observer) -> Re
         defaults_source: source,
         default_sets,
         trials,
+        structures: opts.compare.as_deref().map(crate::compare::CompareFile::load).transpose()?,
         occufit_version: env!("CARGO_PKG_VERSION").into(),
     })
 }
@@ -482,7 +494,10 @@ pub fn to_html(data: &ReportData) -> Result<String> {
         esc(&data.defaults_source),
         esc(&data.occufit_version)
     );
-    h.push_str("<nav><a href=\"#corridors\">Corridors and default sets</a><a href=\"#types\">Occupant types</a><a href=\"#parameters\">Fitted parameters</a><a href=\"#ratings\">ISO/TS 18571 ratings</a><a href=\"#traces\">Traces per trial</a><a href=\"#reading\">How the data were read</a></nav>\n");
+    h.push_str(&format!("<nav><a href=\"#corridors\">Corridors and default sets</a><a href=\"#types\">Occupant types</a><a href=\"#parameters\">Fitted parameters</a><a href=\"#ratings\">ISO/TS 18571 ratings</a><a href=\"#traces\">Traces per trial</a><a href=\"#reading\">How the data were read</a>{}</nav>\n", if data.structures.is_some() { "<a href=\"#structures\">Model structures</a>" } else { "" }));
+    if let Some(c) = &data.structures {
+        h.push_str(&super::structures::section(c)?);
+    }
 
     // Corridors.
     h.push_str("<h2 id=\"corridors\">Corridors and default sets</h2>\n");
