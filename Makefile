@@ -3,7 +3,7 @@ CARGO ?= cargo
 BIN := target/release/occufit
 DATASET ?= volunteer_data/seriesA-braking12-mismatched
 
-.PHONY: build run test lint bench clean
+.PHONY: build run compare test lint bench clean
 
 build:
 	$(CARGO) build --release
@@ -19,6 +19,14 @@ run: build
 	$(BIN) defaults $(DATASET) --fits $(FITS) --out $(FITS)/defaults.json
 	$(BIN) report $(DATASET) --fits $(FITS) --defaults $(FITS)/defaults.json --out $(FITS)/report.html
 	@echo "report: $(FITS)/report.html (numbers in $(FITS)/report.json)"
+
+# Let the data choose the body: fit the ladder of structures, then the default sets and the
+# report of the chosen one (about a minute on 2 cores for the shipped braking series).
+compare: build
+	$(BIN) compare $(DATASET) --out $(FITS)/compare
+	$(BIN) defaults $(DATASET) --compare $(FITS)/compare --out $(FITS)/compare/defaults.json
+	$(BIN) report $(DATASET) --compare $(FITS)/compare --defaults $(FITS)/compare/defaults.json --out $(FITS)/compare/report.html
+	@echo "report: $(FITS)/compare/report.html (structures in $(FITS)/compare/compare.json)"
 
 test:
 	$(CARGO) test --release --all-targets

@@ -53,11 +53,12 @@ fn benches(c: &mut Criterion) {
     let mut g = c.benchmark_group("study (mismatched braking, 22 trials)");
     g.sample_size(10);
     g.bench_function("rating one trial channel (1 s at 10 kHz)", |b| b.iter(|| occufit::rating::rate((&tt, &ty), (&tt, &cy)).unwrap()));
-    let dopts = DefaultsOptions { fits_dir: dir.clone(), window_s: None, bounds: RepresentativeBounds::Extremes, settings: FitSettings::default() };
+    let dopts =
+        DefaultsOptions { fits_dir: dir.clone(), window_s: None, bounds: RepresentativeBounds::Extremes, settings: FitSettings::default(), structure: None };
     g.bench_function("defaults", |b| b.iter(|| make_defaults(&ds, &dopts, &Silent).unwrap()));
     let defaults = make_defaults(&ds, &dopts, &Silent).unwrap();
     occufit::io::write_json_atomic(&dir.join("defaults.json"), &defaults).unwrap();
-    let ropts = ReportOptions { fits_dir: dir.clone(), defaults: Some(dir.join("defaults.json")), bounds: RepresentativeBounds::Extremes };
+    let ropts = ReportOptions { fits_dir: dir.clone(), defaults: Some(dir.join("defaults.json")), bounds: RepresentativeBounds::Extremes, compare: None };
     g.bench_function("report numbers", |b| b.iter(|| build(Path::new(DATASET), &ropts, &Silent).unwrap()));
     g.bench_function("arc-length corridors, 2 channels", |b| b.iter(|| dataset_arc_corridors(&ds, 0.0, 1.0).unwrap()));
     g.finish();

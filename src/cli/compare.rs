@@ -55,11 +55,17 @@ pub struct Args {
 
 /// A plain-text table of the comparison.
 pub fn table_text(f: &CompareFile) -> String {
-    let mut s = format!("{:<12} {:>6} {:>10} {:>8} {:>8} {:>9}  {}\n", "candidate", "params", "BIC", "cost", "at bound", "predicts", "median ISO/TS 18571 (share >= 0.8 / >= 0.7)");
+    let mut s = format!(
+        "{:<12} {:>6} {:>10} {:>8} {:>8} {:>9}  {}\n",
+        "candidate", "params", "BIC", "cost", "at bound", "predicts", "median ISO/TS 18571 (share >= 0.8 / >= 0.7)"
+    );
     for c in &f.candidates {
         let t = &c.totals;
-        let iso: Vec<String> =
-            t.channels.iter().map(|(n, x)| format!("{n} {:.3} ({:.0} % / {:.0} %)", x.median_iso18571, 100.0 * x.fraction_ge_0_8, 100.0 * x.fraction_ge_0_7)).collect();
+        let iso: Vec<String> = t
+            .channels
+            .iter()
+            .map(|(n, x)| format!("{n} {:.3} ({:.0} % / {:.0} %)", x.median_iso18571, 100.0 * x.fraction_ge_0_8, 100.0 * x.fraction_ge_0_7))
+            .collect();
         s.push_str(&format!(
             "{:<12} {:>6} {:>10.1} {:>8.4} {:>7.0}% {:>9}  {}{}\n",
             c.name,
@@ -106,9 +112,17 @@ pub fn run(args: Args) -> Result<()> {
     match run_compare(&ds, &opts, &super::progress::Stderr::new(args.quiet))? {
         Some(f) => {
             eprint!("{}", table_text(&f));
-            eprintln!("chosen: {} ({}); in {:.1} s; results in {}", f.chosen, crate::compare::RULE, start.elapsed().as_secs_f64(), out_dir.join("compare.json").display());
+            eprintln!(
+                "chosen: {} ({}); in {:.1} s; results in {}",
+                f.chosen,
+                crate::compare::RULE,
+                start.elapsed().as_secs_f64(),
+                out_dir.join("compare.json").display()
+            );
         }
-        None => eprintln!("shard fitted in {:.1} s; run `occufit compare --merge` with the same settings once every shard is done", start.elapsed().as_secs_f64()),
+        None => {
+            eprintln!("shard fitted in {:.1} s; run `occufit compare --merge` with the same settings once every shard is done", start.elapsed().as_secs_f64())
+        }
     }
     Ok(())
 }

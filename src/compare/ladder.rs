@@ -30,7 +30,7 @@ pub fn has_shoulder_belt(ds: &Dataset) -> bool {
 
 /// The ladder for `plane` (two-segment torso and head chain of the defaults) and the steps left
 /// out with the reason.
-pub fn ladder(ds: &Dataset, plane: Plane) -> (Vec<Candidate>, Vec<(String, String)>) {
+pub fn ladder(ds: &Dataset, plane: Plane) -> (Vec<Candidate>, super::Skipped) {
     let mut out = Vec::new();
     let mut skipped = Vec::new();
     let base = ModelFile::default_for(plane);
@@ -55,9 +55,7 @@ pub fn ladder(ds: &Dataset, plane: Plane) -> (Vec<Candidate>, Vec<(String, Strin
     free.insert("controller.reference_weights.1".into(), json!([0.0, 1.0]));
     out.push(step("head-weight", "+ the head's reference weight w (0 holds the head in space, 1 the neck angle)", &m, &free));
     // 3. Passive joints and the seat.
-    m.passive = Some(vec![
-        PassiveJoint { joint: torso(), stiffness_nm_per_rad: 0.0, cubic_nm_per_rad3: 0.0, damping_nms_per_rad: 0.0 },
-    ]);
+    m.passive = Some(vec![PassiveJoint { joint: torso(), stiffness_nm_per_rad: 0.0, cubic_nm_per_rad3: 0.0, damping_nms_per_rad: 0.0 }]);
     free.insert("passive.torso.stiffness_nm_per_rad".into(), json!([0.0, 400.0]));
     let seat_desc = match plane {
         Plane::Sagittal => {
@@ -97,9 +95,17 @@ pub fn ladder(ds: &Dataset, plane: Plane) -> (Vec<Candidate>, Vec<(String, Strin
             retraction_m: Vec::new(),
         });
         free.insert("belt.stiffness_n_per_m".into(), json!([0.0, 100000.0]));
-        out.push(step("belt", "+ a shoulder belt from a D-ring 0.20 m behind and 0.55 m above L4/L5 to the torso at 0.38 m (stiffness; 10 mm slack)", &m, &free));
+        out.push(step(
+            "belt",
+            "+ a shoulder belt from a D-ring 0.20 m behind and 0.55 m above L4/L5 to the torso at 0.38 m (stiffness; 10 mm slack)",
+            &m,
+            &free,
+        ));
     } else {
-        skipped.push(("belt".into(), format!("the dataset's restraint is `{}`: no shoulder belt, and no trial records belt_force_kN", ds.restraint.as_deref().unwrap_or("not given"))));
+        skipped.push((
+            "belt".into(),
+            format!("the dataset's restraint is `{}`: no shoulder belt, and no trial records belt_force_kN", ds.restraint.as_deref().unwrap_or("not given")),
+        ));
     }
     // 5. Neural delay.
     m.controller.neural_delay_s = Some(0.005);

@@ -233,15 +233,19 @@ impl CompareFile {
 /// read.
 pub fn chosen_structure(dir: &Path) -> Result<(PathBuf, ModelFile, PathBuf)> {
     let f = CompareFile::load(dir)?;
-    let c = f.chosen_entry().ok_or_else(|| Error::Invalid(format!("{}: compare.json names `{}` as chosen but has no such candidate", dir.display(), f.chosen)))?;
+    let c =
+        f.chosen_entry().ok_or_else(|| Error::Invalid(format!("{}: compare.json names `{}` as chosen but has no such candidate", dir.display(), f.chosen)))?;
     let base = if dir.is_dir() { dir.to_path_buf() } else { dir.parent().map(Path::to_path_buf).unwrap_or_default() };
     let tpath = base.join("templates").join(format!("{}.json", c.name));
     let template = ModelFile::load(&tpath)?;
     Ok((base.join(&c.name), template, tpath))
 }
 
+/// Ladder steps left out: (name, reason).
+pub type Skipped = Vec<(String, String)>;
+
 /// The candidates of `opts` for `ds` in `plane`, and skipped ladder steps.
-pub fn candidates(ds: &Dataset, plane: Plane, which: &Candidates) -> Result<(Vec<Candidate>, Vec<(String, String)>)> {
+pub fn candidates(ds: &Dataset, plane: Plane, which: &Candidates) -> Result<(Vec<Candidate>, Skipped)> {
     match which {
         Candidates::Ladder => Ok(ladder::ladder(ds, plane)),
         Candidates::Models(paths) => {
@@ -250,7 +254,9 @@ pub fn candidates(ds: &Dataset, plane: Plane, which: &Candidates) -> Result<(Vec
                 let template = ModelFile::load(p)?;
                 let name = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "model".into());
                 if v.iter().any(|c| c.name == name) || name == "templates" {
-                    return Err(Error::Invalid(format!("--models: two candidates named `{name}` (or the reserved name `templates`); expected distinct file names")));
+                    return Err(Error::Invalid(format!(
+                        "--models: two candidates named `{name}` (or the reserved name `templates`); expected distinct file names"
+                    )));
                 }
                 v.push(Candidate { name, description: format!("model file {}", p.display()), template });
             }
@@ -278,7 +284,12 @@ pub fn run_compare(ds: &Dataset, opts: &CompareOptions, obs: &dyn Observer) -> R
     let (cands, skipped) = candidates(ds, plane, &opts.candidates)?;
     for c in &cands {
         if c.template.plane != plane {
-            return Err(Error::Invalid(format!("candidate `{}` is a {} model; the dataset's maneuver is in the {} plane", c.name, c.template.plane.as_str(), plane.as_str())));
+            return Err(Error::Invalid(format!(
+                "candidate `{}` is a {} model; the dataset's maneuver is in the {} plane",
+                c.name,
+                c.template.plane.as_str(),
+                plane.as_str()
+            )));
         }
     }
     let tdir = opts.out_dir.join("templates");
@@ -550,7 +561,8 @@ fn candidate_entry(ds: &Dataset, plane: Plane, c: &Candidate, fits: &[TrialFit],
 
 /// `compare.csv`: one row per candidate and trial, then one `ALL` row per candidate.
 pub fn compare_csv(f: &CompareFile) -> String {
-    let chans: Vec<String> = f.candidates.first().and_then(|c| c.trials.first()).map(|t| t.channels.iter().map(|c| c.name.clone()).collect()).unwrap_or_default();
+    let chans: Vec<String> =
+        f.candidates.first().and_then(|c| c.trials.first()).map(|t| t.channels.iter().map(|c| c.name.clone()).collect()).unwrap_or_default();
     let mut s = String::from("candidate,chosen,trial_id,n_params,cost,aic,bic,at_bound,identified,prediction_cost");
     for c in &chans {
         s.push_str(&format!(",{c}.rmse_deg,{c}.iso18571,{c}.rated"));

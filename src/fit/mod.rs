@@ -327,8 +327,8 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
             v.iter().enumerate().map(|(i, &x)| problem.space.unit(i, x).clamp(0.0, 1.0)).collect()
         })
         .collect();
-    let opt = optimize::optimize_warm(&problem, &settings.optimizer, seed, &warm)
-        .map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
+    let opt =
+        optimize::optimize_warm(&problem, &settings.optimizer, seed, &warm).map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
     let ident = identify::identify(&problem, &opt.unit, &names);
     let values = problem.space.values(&opt.unit);
     let ev = problem.evaluate_values(&values);
@@ -495,8 +495,11 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions) -> Result<Vec<Job<'a>>> {
             if opts.settings.scale_by_subject {
                 let (Some(mass_kg), Some(height_cm)) = (trial.subject.mass_kg, trial.subject.height_cm) else {
                     return Err(Error::input(
-                        Diagnostic::new(&ds.dir.join("dataset.json"), format!("trial {}: --scale-by-subject needs subject.mass_kg and subject.height_cm", trial.id))
-                            .field("subject"),
+                        Diagnostic::new(
+                            ds.dir.join("dataset.json"),
+                            format!("trial {}: --scale-by-subject needs subject.mass_kg and subject.height_cm", trial.id),
+                        )
+                        .field("subject"),
                     ));
                 };
                 template = crate::modelfile::scale_to_subject(&template, mass_kg, height_cm / 100.0);
@@ -520,7 +523,17 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions) -> Result<Vec<Job<'a>>> {
             })?;
             let settings_json = serde_json::to_string(&(&opts.settings, &template, plane, window)).map_err(|e| Error::Invalid(e.to_string()))?;
             let hash = format!("{:016x}", fnv1a(&[&bytes, settings_json.as_bytes(), env!("CARGO_PKG_VERSION").as_bytes(), &warm_bytes]));
-            v.push(Job { trial, plane, template, onset_s, onset_source: src, window_s: window, file: fit_file(&opts.out_dir, ds, &trial.id, plane), hash, warm });
+            v.push(Job {
+                trial,
+                plane,
+                template,
+                onset_s,
+                onset_source: src,
+                window_s: window,
+                file: fit_file(&opts.out_dir, ds, &trial.id, plane),
+                hash,
+                warm,
+            });
         }
     }
     Ok(v)

@@ -616,7 +616,11 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
             let mut params = Vec::new();
             for (i, name) in layout.names().iter().enumerate() {
                 let vals: Vec<f64> = member_values.iter().map(|v| v[i]).collect();
-                params.push(if layout.kind(i) == crate::fit::layout::ParamKind::FreeLinear { summarize_linear(name, &vals)? } else { summarize_ln(name, &vals)? });
+                params.push(if layout.kind(i) == crate::fit::layout::ParamKind::FreeLinear {
+                    summarize_linear(name, &vals)?
+                } else {
+                    summarize_ln(name, &vals)?
+                });
             }
             let values: Vec<f64> = params.iter().map(|p| p.value).collect();
             let mut model = if layout.has_free() {

@@ -276,7 +276,8 @@ pub fn build(dataset_dir: &Path, opts: &ReportOptions, obs: &dyn Observer) -> Re
                     }
                     None => None,
                 };
-                let d = make_defaults(&ds, &DefaultsOptions { fits_dir: opts.fits_dir.clone(), window_s: None, bounds: opts.bounds, settings, structure }, obs)?;
+                let d =
+                    make_defaults(&ds, &DefaultsOptions { fits_dir: opts.fits_dir.clone(), window_s: None, bounds: opts.bounds, settings, structure }, obs)?;
                 (d, "computed for this report (no defaults file given)".to_string())
             }
         }
