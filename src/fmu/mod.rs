@@ -88,7 +88,11 @@ pub fn variables(model: &ModelFile, kind: Kind) -> Result<Vec<Variable>> {
     match kind {
         Kind::Occupant => {
             let occ = occupant_from_model(model, &StepOptions::default())?;
-            for c in occ.columns() {
+            let mut columns = occ.columns();
+            if model.belt.is_some() {
+                columns.push("belt_force_kN".into());
+            }
+            for c in columns {
                 let (unit, d) = if c.ends_with("_kN") {
                     ("kN", "belt tension")
                 } else {

@@ -1,7 +1,8 @@
 //! `occufit serve`: the controller and the occupant as running components over TCP, and fit jobs
 //! (docs/protocol.md is the contract).
 //!
-//! Layers: [`stepper`] (the stepping controller and occupant, built from a model file),
+//! Layers: [`stepper`] (the stepping controller and occupant, built from a model file; with
+//! extension blocks [`stepper_ext`]),
 //! [`protocol`] (messages and framing), [`session`] (one connection's state machine),
 //! [`jobs`] (the fit-job queue), [`server`] (listener, threads, limits, shutdown).
 
@@ -10,5 +11,6 @@ pub mod protocol;
 pub mod server;
 pub mod session;
 pub mod stepper;
+pub mod stepper_ext;
 
 pub use server::{ServeConfig, Server};

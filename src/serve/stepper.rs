@@ -19,9 +19,10 @@
 //! `t_detect` the time of the sample that revealed the onset: exactly `model.md`'s `tp` whenever
 //! `Tr >= 20 ms` (every fitted `Tr` is), as late as possible otherwise.
 //!
-//! Extension blocks (delay, activation lags, reference weights, passive joints, contacts, belt)
-//! plug in here and only here: the controller's per-step law is [`ControllerCore::generalised`],
-//! the occupant's integration is [`OccupantN::integrate`].
+//! A model with extension blocks (delay, activation lags, reference weights, passive joints,
+//! contacts, belt) runs on the components of [`super::stepper_ext`], built on the simulator's own
+//! extension code (`control::muscles`, `sim::ext`); what each block does in each mode is said
+//! there. The base model runs on the components here.
 
 use crate::control::{ComputedTorque, Controller, Schedule};
 use crate::error::{Error, Result};
@@ -32,6 +33,7 @@ use crate::signal::Pulse;
 use crate::signal::{G0_MPS2, ONSET_HOLD_S, ONSET_THRESHOLD_G};
 use crate::sim::{run_general_states, SimOptions};
 use crate::with_chain_size;
+use super::stepper_ext::{ControllerExt, OccupantExt};
 use nalgebra::SVector;
 
 /// The vehicle acceleration in the vehicle frame (ISO 8855), m/s^2.
@@ -149,17 +151,17 @@ impl OnsetDetector {
 
 /// Timing state: given onset, or the detector.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct TimingState {
+pub(super) struct TimingState {
     tr: f64,
     detector: OnsetDetector,
-    timing: Timing,
+    pub(super) timing: Timing,
 }
 
 impl TimingState {
-    fn new(onset: Option<f64>, tr: f64) -> Self {
+    pub(super) fn new(onset: Option<f64>, tr: f64) -> Self {
         TimingState { tr, detector: OnsetDetector::default(), timing: Timing { onset_s: onset, tp_s: onset.map(|o| o + tr) } }
     }
-    fn observe(&mut self, t: f64, a_h: f64) {
+    pub(super) fn observe(&mut self, t: f64, a_h: f64) {
         if self.timing.onset_s.is_some() {
             return;
         }
@@ -167,41 +169,41 @@ impl TimingState {
             self.timing = Timing { onset_s: Some(o), tp_s: Some((o + self.tr).max(t)) };
         }
     }
-    fn tp(&self) -> f64 {
+    pub(super) fn tp(&self) -> f64 {
         self.timing.tp_s.unwrap_or(f64::INFINITY)
     }
 }
 
 /// The acceleration history: committed samples, then possibly one pending sample at the end.
 #[derive(Debug, Clone)]
-struct History {
-    pulse: Pulse,
-    pending: bool,
+pub(super) struct History {
+    pub(super) pulse: Pulse,
+    pub(super) pending: bool,
     keep_s: f64,
 }
 
 impl History {
-    fn new(keep_s: f64) -> Self {
+    pub(super) fn new(keep_s: f64) -> Self {
         History { pulse: Pulse { time_s: Vec::new(), a_h_mps2: Vec::new() }, pending: false, keep_s }
     }
-    fn committed_last(&self) -> Option<(f64, f64)> {
+    pub(super) fn committed_last(&self) -> Option<(f64, f64)> {
         let n = self.pulse.time_s.len() - usize::from(self.pending);
         (n > 0).then(|| (self.pulse.time_s[n - 1], self.pulse.a_h_mps2[n - 1]))
     }
-    fn drop_pending(&mut self) {
+    pub(super) fn drop_pending(&mut self) {
         if self.pending {
             self.pulse.time_s.pop();
             self.pulse.a_h_mps2.pop();
             self.pending = false;
         }
     }
-    fn push_pending(&mut self, t: f64, a: f64) {
+    pub(super) fn push_pending(&mut self, t: f64, a: f64) {
         self.pulse.time_s.push(t);
         self.pulse.a_h_mps2.push(a);
         self.pending = true;
     }
     /// Forget samples older than needed (delayed feedforward reaches back `Tr`), in batches.
-    fn prune(&mut self, t_now: f64) {
+    pub(super) fn prune(&mut self, t_now: f64) {
         let ts = &self.pulse.time_s;
         if ts.len() < 8192 {
             return;
@@ -214,7 +216,7 @@ impl History {
     }
 }
 
-fn check_time(t: f64, hist: &History, what: &str) -> Result<()> {
+pub(super) fn check_time(t: f64, hist: &History, what: &str) -> Result<()> {
     if !t.is_finite() {
         return Err(Error::Invalid(format!("{what}: time {t} is not a finite number of seconds")));
     }
@@ -229,7 +231,7 @@ fn check_time(t: f64, hist: &History, what: &str) -> Result<()> {
 }
 
 /// What a step commits: a new time commits the previous pending one.
-fn advance_history(hist: &mut History, committed: &mut TimingState, pending: &mut Option<(f64, TimingState)>, t: f64) {
+pub(super) fn advance_history(hist: &mut History, committed: &mut TimingState, pending: &mut Option<(f64, TimingState)>, t: f64) {
     if let Some((tp, ts)) = *pending {
         if t > tp {
             hist.pending = false; // the pending sample becomes committed
@@ -446,44 +448,22 @@ impl<const N: usize> OccupantN<N> {
     }
 }
 
-/// The model-file keys the stepping components implement. A model with any other block (an
-/// extension of `extensions.md` the simulator has learnt after this module) is refused rather
-/// than run without it: support is added in [`ControllerCore::generalised`] and
-/// [`OccupantN::integrate`], and the key here.
-const SUPPORTED_KEYS: [&str; 7] = ["plane", "gravity_mps2", "segments", "internal_segments", "controller", "fit", "subject"];
-const SUPPORTED_CONTROLLER_KEYS: [&str; 4] = ["feedforward", "reaction_time_s", "onset_s", "gains"];
-
-/// Whether a block's value means "off": absent, null, empty, or 0 (extensions.md: "each is off
-/// when absent", optional numbers left out are 0).
-fn is_off(v: &serde_json::Value) -> bool {
-    match v {
-        serde_json::Value::Null => true,
-        serde_json::Value::Array(a) => a.is_empty(),
-        serde_json::Value::Object(o) => o.values().all(is_off),
-        serde_json::Value::Number(n) => n.as_f64() == Some(0.0),
-        _ => false,
-    }
-}
-
-fn check_supported(model: &ModelFile) -> Result<()> {
-    let v = serde_json::to_value(model).map_err(|e| Error::Invalid(e.to_string()))?;
-    let mut unsupported = Vec::new();
-    if let Some(o) = v.as_object() {
-        unsupported.extend(o.iter().filter(|(k, v)| !is_off(v) && !SUPPORTED_KEYS.contains(&k.as_str())).map(|(k, _)| k.clone()));
-        if let Some(c) = o.get("controller").and_then(|c| c.as_object()) {
-            unsupported
-                .extend(c.iter().filter(|(k, v)| !is_off(v) && !SUPPORTED_CONTROLLER_KEYS.contains(&k.as_str())).map(|(k, _)| format!("controller.{k}")));
-        }
-    }
-    if unsupported.is_empty() {
-        Ok(())
-    } else {
-        Err(Error::Invalid(format!("the model uses {}, which the stepping controller and occupant do not implement yet", unsupported.join(", "))))
-    }
+/// Whether the model has an active extension block (`ModelFile::has_extensions`): then the
+/// components of [`super::stepper_ext`] run it, on the simulator's own extension code. Every field
+/// of the model file is destructured here without `..`, so that a block added to the model file
+/// later does not compile until it is decided here how the stepping components handle it.
+fn uses_extension_path(model: &ModelFile) -> bool {
+    // Base model: plane, gravity, segments, internal model, gains, timing, feedforward.
+    // Plant blocks (passive, contacts, belt): the occupant integrates them (sim::ext); in
+    // controller mode they are the client's body. Controller blocks (delay, activation, reference
+    // weights): both components. `subject` is a record, `fit` the template's settings.
+    let ModelFile { plane: _, gravity_mps2: _, segments: _, internal_segments: _, controller, passive: _, contacts: _, belt: _, subject: _, fit: _ } = model;
+    let crate::modelfile::ControllerSpec { feedforward: _, reaction_time_s: _, onset_s: _, gains: _, neural_delay_s: _, activation: _, reference_weights: _ } =
+        controller;
+    model.has_extensions()
 }
 
 fn onset_of(model: &ModelFile, opts: &StepOptions) -> Result<Option<f64>> {
-    check_supported(model)?;
     let onset = opts.onset_s.or(model.controller.onset_s);
     if let Some(o) = onset {
         if !o.is_finite() {
@@ -506,6 +486,10 @@ pub fn controller_from_model(model: &ModelFile, opts: &StepOptions) -> Result<Bo
         return Err(Error::Invalid(format!("{n} segments; occufit supports 1 to {}", crate::modelfile::MAX_SEGMENTS)));
     }
     let tr = model.controller.reaction_time_s;
+    if uses_extension_path(model) {
+        let committed = TimingState::new(onset, tr);
+        return Ok(with_chain_size!(n, N => Box::new(ControllerExt::<N>::new(model, committed, keep_s(model), opts.demand_from_first_step)) as Box<dyn SteppingController>));
+    }
     Ok(with_chain_size!(n, N => Box::new(ControllerN::<N> {
         core: core_for::<N>(model),
         plane: model.plane,
@@ -529,6 +513,9 @@ pub fn occupant_from_model(model: &ModelFile, opts: &StepOptions) -> Result<Box<
             return Err(Error::Invalid(format!("max_step_s {h}; expected a positive number of seconds")));
         }
         sim.max_step_s = h;
+    }
+    if uses_extension_path(model) {
+        return Ok(with_chain_size!(n, N => Box::new(OccupantExt::<N>::new(model, onset, sim)) as Box<dyn SteppingOccupant>));
     }
     let tr = model.controller.reaction_time_s;
     Ok(with_chain_size!(n, N => {

@@ -1,0 +1,426 @@
+//! The stepping components for a model with extension blocks (`extensions.md`), built on the
+//! simulator's own code: the controller law is [`Muscles`] (`control::muscles`, reference
+//! weights included), the occupant is integrated by [`run_ext`] (`sim::ext`: passive joints,
+//! contacts, belt, delay, lags, switch location).
+//!
+//! Controller mode (somebody else's body):
+//! - *Passive joints, contacts, belt* belong to the client's body: the controller's internal
+//!   model knows only the chain (`extensions.md`), so they do not enter the torques at all.
+//! - *Neural delay* `d`: the law is evaluated on the sensed state `phi(t - d)`, `phi'(t - d)`,
+//!   taken from the session's history of received states: the committed samples plus the
+//!   message's own, interpolated by the cubic Hermite polynomial of the angles through the two
+//!   samples around `t - d` with the rates as its slopes (angles to O(h^4), rates, its
+//!   derivative, to O(h^3) in the client's step `h`). Before the first time `t_start` the body is
+//!   at rest in the posture of the first sample.
+//! - *Activation lags*: the lag states are integrated from the last committed time to the
+//!   message's time exactly (the matrix exponential of the lag ODE augmented by its input), with
+//!   the command `tau_cmd` linear between its values at the two times. When `tp` falls inside the
+//!   interval the command jumps there: the interval is split at `tp`, with the command's left
+//!   (low-gain) and right (high-gain) values at `tp`. At `t_start` every lag holds the command.
+//! - *Reference weights*: part of the law ([`Muscles::demand`]).
+//! - The time rule of the module docs holds: samples, lag states and the acceleration are
+//!   committed only when a later time arrives.
+//!
+//! Occupant mode: every advance re-runs [`run_ext`] from `t_start` over the samples received so
+//! far (the committed ones and the message's own, linear in between), so the state after each
+//! advance is `occufit simulate`'s on that pulse by construction (the same knots: sample times,
+//! `tp`, the delayed kinks, the retraction table, located contact and belt switches). The cost of
+//! an advance grows with the number of samples received (about 0.3 us per sample).
+
+use super::stepper::{advance_history, check_time, joint_torques, Accel, ControlOutput, History, OccupantState, SteppingController, SteppingOccupant, Timing, TimingState};
+use crate::control::muscles::Muscles;
+use crate::control::Schedule;
+use crate::error::{Error, Result};
+use crate::model::body::{Body, Trig};
+use crate::model::Chain;
+use crate::modelfile::ModelFile;
+use crate::signal::Plane;
+use crate::sim::ext::{run_ext, ExtOut};
+use crate::sim::SimOptions;
+use nalgebra::{SMatrix, SVector};
+
+/// The model's controller with its extension blocks; `tp` is set per evaluation.
+pub(super) fn muscles_for<const N: usize>(model: &ModelFile) -> Muscles<N> {
+    let internal = Chain::<N>::from_internal(&model.internal(), model.gravity_mps2);
+    let c = &model.controller;
+    let mut schedule = Schedule::<N>::new(&c.gains, 0.0, c.reaction_time_s, c.feedforward);
+    schedule.tp_s = f64::INFINITY;
+    Muscles::new(model, internal, schedule)
+}
+
+/// One received body state.
+#[derive(Debug, Clone, Copy)]
+struct Sample<const N: usize> {
+    t: f64,
+    phi: SVector<f64, N>,
+    w: SVector<f64, N>,
+}
+
+/// The lag states at a time, with the command there.
+#[derive(Debug, Clone, Copy)]
+struct LagState<const N: usize> {
+    t: f64,
+    u: SVector<f64, N>,
+    x1: SVector<f64, N>,
+    x2: SVector<f64, N>,
+}
+
+/// The exact propagator of the lags over `h` for an input linear in time: the state
+/// `(x1, x2, u, u')` obeys `y' = M y` with `x1' = (u - x1) / tau_1`, `x2' = (x1 - x2) / tau_2`
+/// (one lag: `x2` is unused), `u' = const`; `exp(M h)` (nalgebra's Pade approximant with scaling
+/// and squaring, accurate to rounding) propagates it. The last two step lengths are cached.
+#[derive(Debug, Clone)]
+struct LagPropagator {
+    m: SMatrix<f64, 4, 4>,
+    cache: [(f64, SMatrix<f64, 4, 4>); 2],
+    next: usize,
+}
+
+impl LagPropagator {
+    fn new(lags: &[f64]) -> Self {
+        let mut m = SMatrix::<f64, 4, 4>::zeros();
+        if let Some(&t1) = lags.first() {
+            m[(0, 0)] = -1.0 / t1;
+            m[(0, 2)] = 1.0 / t1;
+        }
+        if let Some(&t2) = lags.get(1) {
+            m[(1, 0)] = 1.0 / t2;
+            m[(1, 1)] = -1.0 / t2;
+        }
+        m[(2, 3)] = 1.0;
+        LagPropagator { m, cache: [(f64::NAN, SMatrix::zeros()); 2], next: 0 }
+    }
+
+    fn exp(&mut self, h: f64) -> SMatrix<f64, 4, 4> {
+        if let Some((_, e)) = self.cache.iter().find(|(hc, _)| *hc == h) {
+            return *e;
+        }
+        let e = (self.m * h).exp();
+        self.cache[self.next] = (h, e);
+        self.next = 1 - self.next;
+        e
+    }
+
+    /// Lag states after `h` from `(x1, x2)` with the input linear from `u0` to `u1`.
+    fn advance<const N: usize>(
+        &mut self,
+        x1: &SVector<f64, N>,
+        x2: &SVector<f64, N>,
+        u0: &SVector<f64, N>,
+        u1: &SVector<f64, N>,
+        h: f64,
+    ) -> (SVector<f64, N>, SVector<f64, N>) {
+        if h <= 0.0 {
+            return (*x1, *x2);
+        }
+        let e = self.exp(h);
+        let slope = (u1 - u0) / h;
+        let row = |r: usize| x1 * e[(r, 0)] + x2 * e[(r, 1)] + u0 * e[(r, 2)] + slope * e[(r, 3)];
+        (row(0), row(1))
+    }
+}
+
+/// Pieces of a client step over which a delayed command is taken linear.
+const LAG_PIECES: usize = 8;
+
+/// The stepping controller of a model with extension blocks.
+pub(super) struct ControllerExt<const N: usize> {
+    mus: Muscles<N>,
+    plane: Plane,
+    hist: History,
+    committed: TimingState,
+    pending: Option<(f64, TimingState)>,
+    demand_from_first: bool,
+    /// Received states: the committed ones, then the pending one when `pending` is set.
+    samples: Vec<Sample<N>>,
+    /// The first time and the rest posture before it.
+    start: Option<(f64, SVector<f64, N>)>,
+    /// Lag states at the last committed time (`None` before the first commit).
+    lag: Option<LagState<N>>,
+    lag_pending: Option<LagState<N>>,
+    prop: LagPropagator,
+}
+
+impl<const N: usize> ControllerExt<N> {
+    pub(super) fn new(model: &ModelFile, committed: TimingState, keep_s: f64, demand_from_first: bool) -> Self {
+        let mus = muscles_for::<N>(model);
+        let prop = LagPropagator::new(&mus.lags[..mus.n_lags]);
+        ControllerExt {
+            mus,
+            plane: model.plane,
+            hist: History::new(keep_s),
+            committed,
+            pending: None,
+            demand_from_first,
+            samples: Vec::new(),
+            start: None,
+            lag: None,
+            lag_pending: None,
+            prop,
+        }
+    }
+
+    /// The state at `ts` from the samples: rest before the start, else the cubic Hermite
+    /// interpolant of the angles (slopes: the rates) and its derivative.
+    fn state_at(&self, ts: f64) -> (SVector<f64, N>, SVector<f64, N>) {
+        let (t0, rest) = self.start.expect("a sample was received");
+        if ts < t0 {
+            return (rest, SVector::zeros());
+        }
+        let s = &self.samples;
+        let i = s.partition_point(|x| x.t <= ts);
+        if i == 0 {
+            // Older than the samples kept (never: pruning keeps the interval's reach).
+            return (s[0].phi, s[0].w);
+        }
+        if i == s.len() || s[i - 1].t == ts {
+            let l = &s[i - 1];
+            return (l.phi, l.w);
+        }
+        let (a, b) = (&s[i - 1], &s[i]);
+        let h = b.t - a.t;
+        let th = (ts - a.t) / h;
+        let (t2, t3) = (th * th, th * th * th);
+        let (h00, h10, h01, h11) = (2.0 * t3 - 3.0 * t2 + 1.0, t3 - 2.0 * t2 + th, -2.0 * t3 + 3.0 * t2, t3 - t2);
+        let (d00, d10, d01, d11) = (6.0 * t2 - 6.0 * th, 3.0 * t2 - 4.0 * th + 1.0, -6.0 * t2 + 6.0 * th, 3.0 * t2 - 2.0 * th);
+        let phi = a.phi * h00 + a.w * (h * h10) + b.phi * h01 + b.w * (h * h11);
+        let w = (a.phi * d00 + b.phi * d01) / h + a.w * d10 + b.w * d11;
+        (phi, w)
+    }
+
+    /// The command `tau_cmd` (generalised) at `s` for the sensed state there; `left`: the limit
+    /// from before `s` (the low gains at `s = tp`).
+    fn command(&self, s: f64, left: bool) -> SVector<f64, N> {
+        let (phi, w) = self.state_at(s - self.mus.delay_s);
+        let te = if left { s.next_down() } else { s };
+        let a_hat = self.mus.perceived(te, self.hist.pulse.at(s), &self.hist.pulse);
+        self.mus.command(te, &Trig::of(&phi), &phi, &w, a_hat)
+    }
+
+    /// The lag states over `[ta, tb]` from `(x1, x2)`, the command going from `ua` to `ub`.
+    /// Without a delay the command inside the interval is not known (it depends on the body's
+    /// state there) and is taken linear; with a delay `d >= tb - ta` it is a function of the
+    /// committed history only, evaluated at `LAG_PIECES - 1` inner points, linear between them.
+    fn lag_over(&mut self, x1: SVector<f64, N>, x2: SVector<f64, N>, ta: f64, ua: SVector<f64, N>, tb: f64, ub: SVector<f64, N>) -> (SVector<f64, N>, SVector<f64, N>) {
+        let d = self.mus.delay_s;
+        if !(d > 0.0 && tb - ta <= d) || LAG_PIECES == 1 {
+            return self.prop.advance(&x1, &x2, &ua, &ub, tb - ta);
+        }
+        let (mut x1, mut x2, mut s0, mut u0) = (x1, x2, ta, ua);
+        let hp = (tb - ta) / LAG_PIECES as f64;
+        for i in 1..=LAG_PIECES {
+            let (s1, u1) = if i == LAG_PIECES { (tb, ub) } else { let s1 = ta + i as f64 * hp; (s1, self.command(s1, false)) };
+            (x1, x2) = self.prop.advance(&x1, &x2, &u0, &u1, s1 - s0);
+            (s0, u0) = (s1, u1);
+        }
+        (x1, x2)
+    }
+
+    /// Forget samples the next intervals cannot reach (`t_c - d` and later are kept), in batches.
+    fn prune(&mut self) {
+        if self.samples.len() < 4096 {
+            return;
+        }
+        let reach = self.hist.committed_last().map_or(f64::NEG_INFINITY, |c| c.0) - self.mus.delay_s;
+        let cut = self.samples.partition_point(|x| x.t <= reach).saturating_sub(1);
+        if cut > 0 {
+            self.samples.drain(..cut);
+        }
+    }
+}
+
+impl<const N: usize> SteppingController for ControllerExt<N> {
+    fn step(&mut self, t: f64, accel: Accel, angles_rad: &[f64], rates_radps: &[f64]) -> Result<ControlOutput> {
+        if angles_rad.len() != N || rates_radps.len() != N {
+            return Err(Error::Invalid(format!("{} angles and {} rates; expected {N} of each, one per segment", angles_rad.len(), rates_radps.len())));
+        }
+        if angles_rad.iter().chain(rates_radps).any(|v| !v.is_finite()) {
+            return Err(Error::Invalid("angles and rates must be finite numbers".into()));
+        }
+        let a_h = accel.in_plane(self.plane);
+        if !a_h.is_finite() {
+            return Err(Error::Invalid("the acceleration must be a finite number".into()));
+        }
+        let pending_t = self.pending.map(|p| p.0);
+        if pending_t != Some(t) {
+            check_time(t, &self.hist, "step")?;
+        }
+        if let Some(pt) = pending_t {
+            if t > pt {
+                self.lag = self.lag_pending;
+            } else {
+                self.samples.pop();
+            }
+            self.lag_pending = None;
+        }
+        advance_history(&mut self.hist, &mut self.committed, &mut self.pending, t);
+        let phi = SVector::<f64, N>::from_column_slice(angles_rad);
+        let w = SVector::<f64, N>::from_column_slice(rates_radps);
+        if self.hist.pulse.time_s.is_empty() {
+            // The first time (or a repeat of it): the start, at rest in this posture before it.
+            self.start = Some((t, phi));
+            if self.demand_from_first {
+                self.mus.phi0 = phi;
+            }
+        }
+        let mut timing = self.committed;
+        timing.observe(t, a_h);
+        self.hist.push_pending(t, a_h);
+        self.samples.push(Sample { t, phi, w });
+        let tp = timing.tp();
+        self.mus.schedule.tp_s = tp;
+        let u = self.command(t, false);
+        let e = if self.mus.n_lags == 0 {
+            u
+        } else {
+            let next = match self.lag {
+                None => LagState { t, u, x1: u, x2: u },
+                Some(c) => {
+                    let (mut x1, mut x2, mut ta, mut ua) = (c.x1, c.x2, c.t, c.u);
+                    if c.t < tp && tp <= t {
+                        let ul = self.command(tp, true);
+                        (x1, x2) = self.lag_over(x1, x2, ta, ua, tp, ul);
+                        ta = tp;
+                        ua = if tp == t { u } else { self.command(tp, false) };
+                    }
+                    (x1, x2) = self.lag_over(x1, x2, ta, ua, t, u);
+                    LagState { t, u, x1, x2 }
+                }
+            };
+            self.lag_pending = Some(next);
+            if self.mus.n_lags == 1 {
+                next.x1
+            } else {
+                next.x2
+            }
+        };
+        self.pending = Some((t, timing));
+        self.hist.prune(t);
+        self.prune();
+        let tau = joint_torques(&e);
+        if tau.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Invalid("the torques are not finite for this state".into()));
+        }
+        Ok(ControlOutput { joint_torques_nm: tau, high_gains: t >= tp, timing: timing.timing })
+    }
+
+    fn timing(&self) -> Timing {
+        self.pending.map(|p| p.1).unwrap_or(self.committed).timing
+    }
+}
+
+/// The stepping occupant of a model with extension blocks.
+pub(super) struct OccupantExt<const N: usize> {
+    body: Body<N>,
+    mus: Muscles<N>,
+    plane: Plane,
+    columns: Vec<String>,
+    opts: SimOptions,
+    /// Every sample received (never pruned: each advance re-runs from the start).
+    hist: History,
+    committed: TimingState,
+    pending: Option<(f64, TimingState)>,
+    given_onset: Option<f64>,
+    tr: f64,
+}
+
+impl<const N: usize> OccupantExt<N> {
+    pub(super) fn new(model: &ModelFile, given_onset: Option<f64>, opts: SimOptions) -> Self {
+        let tr = model.controller.reaction_time_s;
+        OccupantExt {
+            body: Body::new(model),
+            mus: muscles_for::<N>(model),
+            plane: model.plane,
+            columns: model.angle_columns(),
+            opts,
+            hist: History::new(f64::INFINITY),
+            committed: TimingState::new(given_onset, tr),
+            pending: None,
+            given_onset,
+            tr,
+        }
+    }
+
+    fn output(&self, phi: SVector<f64, N>, w: SVector<f64, N>, tension_n: f64, timing: Timing) -> OccupantState {
+        OccupantState {
+            angles_rad: phi.iter().copied().collect(),
+            rates_radps: w.iter().copied().collect(),
+            relative_deg: (0..N).map(|k| (phi[k] - self.body.phi0[k]).to_degrees()).collect(),
+            belt_force_kn: self.body.belt.as_ref().map(|_| tension_n / 1000.0),
+            timing,
+        }
+    }
+}
+
+impl<const N: usize> SteppingOccupant for OccupantExt<N> {
+    fn advance_to(&mut self, t: f64, accel: Accel) -> Result<OccupantState> {
+        let a_h = accel.in_plane(self.plane);
+        if !a_h.is_finite() {
+            return Err(Error::Invalid("the acceleration must be a finite number".into()));
+        }
+        let restart = self.hist.pulse.time_s.len() == 1 && self.pending.is_none() && self.hist.pulse.time_s[0] == t;
+        if self.hist.pulse.time_s.is_empty() || restart {
+            if !t.is_finite() {
+                return Err(Error::Invalid(format!("advance: time {t} is not a finite number of seconds")));
+            }
+            self.hist = History::new(f64::INFINITY);
+            let mut timing = TimingState::new(self.given_onset, self.tr);
+            timing.observe(t, a_h);
+            self.hist.push_pending(t, a_h);
+            self.hist.pending = false;
+            self.committed = timing;
+            let (phi0, zero) = (self.body.phi0, SVector::<f64, N>::zeros());
+            let tension = self.body.belt_tension(t, &phi0, &zero);
+            return Ok(self.output(phi0, zero, tension, timing.timing));
+        }
+        let pending_t = self.pending.map(|p| p.0);
+        if pending_t != Some(t) {
+            check_time(t, &self.hist, "advance")?;
+        }
+        advance_history(&mut self.hist, &mut self.committed, &mut self.pending, t);
+        let mut timing = self.committed;
+        timing.observe(t, a_h);
+        self.hist.push_pending(t, a_h);
+        let ctl = Muscles { schedule: Schedule { tp_s: timing.tp(), ..self.mus.schedule }, ..self.mus };
+        let mut phi = [SVector::<f64, N>::zeros()];
+        let mut w = [SVector::<f64, N>::zeros()];
+        let mut tension = [0.0];
+        run_ext(&self.body, &ctl, &self.hist.pulse, &[t], &self.opts, ExtOut { phi: &mut phi, tension_n: Some(&mut tension), rates: Some(&mut w) });
+        if phi[0].iter().chain(w[0].iter()).any(|v| !v.is_finite()) {
+            self.hist.drop_pending();
+            return Err(Error::Invalid("the occupant's state is no longer finite (the simulation diverged)".into()));
+        }
+        self.pending = Some((t, timing));
+        Ok(self.output(phi[0], w[0], tension[0], timing.timing))
+    }
+
+    fn timing(&self) -> Timing {
+        self.pending.map(|p| p.1).unwrap_or(self.committed).timing
+    }
+
+    fn columns(&self) -> Vec<String> {
+        self.columns.clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lag_propagator_is_exact_for_a_linear_input() {
+        // One lag, tau = 0.04, from x0 with u linear: x(h) = x0 E + u0 (1 - E) + (u1 - u0)(1 - tau (1 - E)/h).
+        let mut p = LagPropagator::new(&[0.04]);
+        let (x0, u0, u1, h) = (SVector::<f64, 1>::new(2.0), SVector::<f64, 1>::new(-1.0), SVector::<f64, 1>::new(3.0), 0.013);
+        let (x1, _) = p.advance(&x0, &x0, &u0, &u1, h);
+        let e = (-h / 0.04f64).exp();
+        let want = 2.0 * e + -1.0 * (1.0 - e) + 4.0 * (1.0 - 0.04 * (1.0 - e) / h);
+        assert!((x1[0] - want).abs() < 1e-13, "{} vs {want}", x1[0]);
+        // Two equal lags with a constant input: x2 = u + (x0 - u)(1 + h/tau) e^(-h/tau) from x1 = x2 = x0.
+        let mut p = LagPropagator::new(&[0.02, 0.02]);
+        let (_, x2) = p.advance(&x0, &x0, &u0, &u0, h);
+        let r = h / 0.02;
+        let want = -1.0 + 3.0 * (1.0 + r) * (-r).exp();
+        assert!((x2[0] - want).abs() < 1e-13, "{} vs {want}", x2[0]);
+    }
+}
