@@ -174,3 +174,131 @@ fn fmu_without_library_is_a_clear_error() {
     assert!(err.contains("OCCUFIT_FMU_LIBRARY") && err.contains("missing.so"), "{err}");
     assert!(!dir.path().join("x.fmu").exists());
 }
+
+/// The example model with every extension block, with a given onset (as a fit file has it).
+fn every_block(plane: occufit::signal::Plane) -> ModelFile {
+    let mut m = occufit::modelfile::blocks::example_model(plane);
+    m.controller.onset_s = Some(0.0);
+    m
+}
+
+#[test]
+fn occupant_fmu_with_every_block_validates_and_reproduces_simulate() {
+    use occufit::signal::Plane;
+    for (plane, peak_g) in [(Plane::Sagittal, -0.9), (Plane::Lateral, 0.6)] {
+        let dir = tempfile::tempdir().unwrap();
+        let m = every_block(plane);
+        let fmu = make_fmu(dir.path(), &m, "occupant");
+        let problems: Vec<String> = serde_json::from_str(&py(&["validate", fmu.to_str().unwrap()])).unwrap();
+        assert!(problems.is_empty(), "{problems:?}");
+        let pulse = ramp_pulse(-0.2, 1.5, 0.01, 0.0, peak_g);
+        let input = if plane == Plane::Sagittal { "accel_x_mps2" } else { "accel_y_mps2" };
+        // a_h = accel_x (sagittal) or -accel_y (lateral).
+        let sign = if plane == Plane::Sagittal { 1.0 } else { -1.0 };
+        let ts = &pulse.time_s;
+        let steps: Vec<Value> = (0..ts.len())
+            .map(|i| {
+                let (h, d) = if i + 1 < ts.len() { (ts[i + 1] - ts[i], (pulse.a_h_mps2[i + 1] - pulse.a_h_mps2[i]) / (ts[i + 1] - ts[i])) } else { (0.0, 0.0) };
+                let mut set = json!({"accel_x_mps2": 0.0, "accel_y_mps2": 0.0});
+                set[input] = json!(sign * pulse.a_h_mps2[i]);
+                json!({"t": ts[i], "set": set, "der": {input: sign * d}, "h": h})
+            })
+            .collect();
+        let spec = dir.path().join("steps.json");
+        std::fs::write(&spec, json!({"start": ts[0], "steps": steps}).to_string()).unwrap();
+        let out: Vec<Value> = serde_json::from_str(&py(&["slave", fmu.to_str().unwrap(), spec.to_str().unwrap()])).unwrap();
+        let want = simulate(&m, &pulse, ts, &SimOptions::default()).unwrap();
+        let belt = want.belt_force_kn.as_ref().unwrap();
+        let peak = belt.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        assert!(peak > 0.05, "the pulse must load the belt ({peak} kN)");
+        let (mut worst, mut worst_belt) = (0.0f64, 0.0f64);
+        for (i, o) in out.iter().enumerate() {
+            for (k, c) in want.columns.iter().enumerate() {
+                worst = worst.max((o[c].as_f64().unwrap() - want.angles_deg[k][i]).abs());
+            }
+            worst_belt = worst_belt.max((o["belt_force_kN"].as_f64().expect("a belt_force_kN output") - belt[i]).abs());
+        }
+        eprintln!("occupant FMU {plane:?}, every block: {worst:.2e} deg, belt {worst_belt:.2e} kN (peak {peak:.3})");
+        // The FMU runs occufit's own extension integrator on the same samples: equal to rounding.
+        assert!(worst < 1e-9 && worst_belt < 1e-9, "{plane:?}: {worst} deg, {worst_belt} kN");
+
+        // simulate_fmu with the pulse as its input table at 5 ms: FMPy records each output right
+        // after the step, computed with the input extrapolated from the previous communication
+        // point (exact on the pulse's linear pieces; the next step revises it). The FMU then
+        // steps at 5 ms, as `occufit simulate` with a 5 ms step; against `occufit simulate` at its
+        // default 10 ms the difference is that simulator's own discretisation error (4e-4 deg
+        // sagittal, 1.7e-3 deg lateral against a 0.1 ms reference, within its 0.01 deg contract).
+        let mut csv = String::from("time_s,accel_x_mps2,accel_y_mps2\n");
+        for (t, a) in ts.iter().zip(&pulse.a_h_mps2) {
+            let (x, y) = if plane == Plane::Sagittal { (*a, 0.0) } else { (0.0, -*a) };
+            csv.push_str(&format!("{t:?},{x:?},{y:?}\n"));
+        }
+        let pulse_csv = dir.path().join("pulse.csv");
+        std::fs::write(&pulse_csv, csv).unwrap();
+        let text = py(&["simulate", fmu.to_str().unwrap(), pulse_csv.to_str().unwrap(), "0.005"]);
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+        let col = |n: &str| header.iter().position(|h| *h == n).unwrap_or_else(|| panic!("no column {n} in {header:?}"));
+        let fine = simulate(&m, &pulse, ts, &SimOptions { max_step_s: 0.005, ..SimOptions::default() }).unwrap();
+        let fine_belt = fine.belt_force_kn.as_ref().unwrap();
+        let (mut w2, mut wb2, mut w5, mut wb5) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for (i, &t) in ts.iter().enumerate() {
+            let r = rows.iter().find(|r| (r[0] - t).abs() < 1e-9).unwrap_or_else(|| panic!("no FMU output at {t}"));
+            for (k, c) in want.columns.iter().enumerate() {
+                w2 = w2.max((r[col(c)] - want.angles_deg[k][i]).abs());
+                w5 = w5.max((r[col(c)] - fine.angles_deg[k][i]).abs());
+            }
+            wb2 = wb2.max((r[col("belt_force_kN")] - belt[i]).abs());
+            wb5 = wb5.max((r[col("belt_force_kN")] - fine_belt[i]).abs());
+        }
+        eprintln!("simulate_fmu {plane:?}, every block, 5 ms: {w2:.2e} deg, belt {wb2:.2e} kN from occufit simulate; {w5:.2e} deg, {wb5:.2e} kN at its 5 ms step");
+        assert!(w5 < 1e-4 && wb5 < 1e-3 * peak, "{plane:?}: {w5} deg, {wb5} kN at the same step");
+        assert!(w2 < 3e-3 && wb2 < 0.01 * peak, "{plane:?}: {w2} deg, {wb2} kN");
+    }
+}
+
+#[test]
+fn controller_fmu_with_every_block_answers_as_the_server() {
+    use occufit::serve::stepper::{controller_from_model, Accel, StepOptions};
+    use occufit::signal::Plane;
+    let dir = tempfile::tempdir().unwrap();
+    let m = every_block(Plane::Sagittal);
+    let fmu = make_fmu(dir.path(), &m, "controller");
+    let problems: Vec<String> = serde_json::from_str(&py(&["validate", fmu.to_str().unwrap()])).unwrap();
+    assert!(problems.is_empty(), "{problems:?}");
+    // A body moving along a braking pulse at 2 ms communication steps, a probe with other angles
+    // at the same time now and then (re-evaluated away); the component of `occufit serve` on the
+    // same committed sequence is the reference (delay, lags and reference weights included).
+    let pulse = ramp_pulse(-0.1, 0.8, 0.002, 0.0, -0.8);
+    let mut ctrl = controller_from_model(&m, &StepOptions::default()).unwrap();
+    let (mut steps, mut want) = (Vec::new(), Vec::new());
+    for (i, (&t, &a)) in pulse.time_s.iter().zip(&pulse.a_h_mps2).enumerate() {
+        let x = t.max(0.0);
+        let phi = [-0.26 + 0.3 * x * x, -0.17 - 0.2 * x * x + 0.01 * (20.0 * x).sin()];
+        let w = [0.6 * x, -0.4 * x + 0.2 * (20.0 * x).cos() * if t > 0.0 { 1.0 } else { 0.0 }];
+        let set = json!({"accel_x_mps2": a, "accel_y_mps2": 0.0, "torso_angle_rad": phi[0], "head_angle_rad": phi[1], "torso_rate_radps": w[0], "head_rate_radps": w[1]});
+        if i % 5 == 2 {
+            let mut other = set.clone();
+            other["torso_angle_rad"] = json!(phi[0] + 0.1);
+            steps.push(json!({"t": t, "set": other, "h": 0.0, "probe": true}));
+        }
+        let h = pulse.time_s.get(i + 1).map(|n| n - t).unwrap_or(0.0);
+        steps.push(json!({"t": t, "set": set, "h": h}));
+        want.push(ctrl.step(t, Accel { x_mps2: a, y_mps2: 0.0 }, &phi, &w).unwrap().joint_torques_nm);
+    }
+    let spec = dir.path().join("steps.json");
+    std::fs::write(&spec, json!({"start": pulse.time_s[0], "steps": steps}).to_string()).unwrap();
+    let out: Vec<Value> = serde_json::from_str(&py(&["slave", fmu.to_str().unwrap(), spec.to_str().unwrap()])).unwrap();
+    let out: Vec<&Value> = steps.iter().zip(&out).filter(|(s, _)| s.get("probe").is_none()).map(|(_, o)| o).collect();
+    assert_eq!(out.len(), want.len());
+    let mut moved = 0.0f64;
+    for (o, w) in out.iter().zip(&want) {
+        let got = [o["torso_joint_torque_nm"].as_f64().unwrap(), o["head_joint_torque_nm"].as_f64().unwrap()];
+        for k in 0..2 {
+            assert!((got[k] - w[k]).abs() <= 1e-12 * w[k].abs().max(1.0), "joint {k}: {} vs {}", got[k], w[k]);
+        }
+        moved = moved.max((w[0] - want[0][0]).abs());
+    }
+    assert!(moved > 5.0, "the torques must change along the run ({moved} N m)");
+}

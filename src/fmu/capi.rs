@@ -67,6 +67,14 @@ pub struct Instance {
     dirty: bool,
     /// Occupant: the input at the current time changed after the last advance.
     input_changed: bool,
+    /// Occupant: the accelerations the last advance used at the current time (a provisional,
+    /// extrapolated value until the importer's own is known).
+    advanced_with: [f64; 2],
+    /// Whether the importer has set input derivatives (then they, not extrapolation, make the
+    /// input over a step).
+    derivatives_set: bool,
+    /// Occupant: the accelerations at the previous communication point, for extrapolation.
+    previous_input: Option<(f64, [f64; 2])>,
 }
 
 impl Instance {
@@ -110,6 +118,9 @@ impl Instance {
             time_s: 0.0,
             dirty: true,
             input_changed: false,
+            advanced_with: [0.0; 2],
+            derivatives_set: false,
+            previous_input: None,
         })
     }
 
@@ -126,6 +137,7 @@ impl Instance {
         self.time_s = self.start_s;
         self.dirty = true;
         self.input_changed = false;
+        self.previous_input = None;
         if self.kind == Kind::Occupant {
             let a = self.accel();
             self.advance(self.start_s, a)?;
@@ -136,6 +148,7 @@ impl Instance {
     fn advance(&mut self, t: f64, a: Accel) -> Result<(), String> {
         let Some(Component::Occupant(occ)) = &mut self.component else { return Err("not an occupant".into()) };
         let s = occ.advance_to(t, a).map_err(|e| e.to_string())?;
+        self.advanced_with = [a.x_mps2, a.y_mps2];
         let n = self.n_inputs;
         for (k, v) in s.relative_deg.iter().enumerate() {
             self.values[n + k] = *v;
@@ -181,13 +194,25 @@ impl Instance {
             Kind::Occupant => {
                 // The input at the current time, as set now: the last interval ends with it (a
                 // re-evaluation of the last advance when it changed).
-                if self.input_changed && self.time_s > self.start_s {
+                // (Compared by value: an importer need not set an input that did not change,
+                // while the last advance may have used an extrapolated one.)
+                let changed = self.input_changed || self.advanced_with != [self.values[0], self.values[1]];
+                if changed && self.time_s > self.start_s {
                     let a = self.accel();
                     self.advance(self.time_s, a)?;
                 }
-                // Linear over the step: with derivatives set, a(t) + der * h; else held.
-                let a = Accel { x_mps2: self.values[0] + self.input_derivatives[0] * h, y_mps2: self.values[1] + self.input_derivatives[1] * h };
+                // Linear over the step: with derivatives set, a(t) + der * h; else extrapolated
+                // from the previous communication point (held at the first step). Either is a
+                // provisional end value: the importer's input at t + h replaces it.
+                let now = [self.values[0], self.values[1]];
+                let slope = match self.previous_input {
+                    _ if self.derivatives_set => [self.input_derivatives[0], self.input_derivatives[1]],
+                    Some((tp, ap)) if t > tp => [(now[0] - ap[0]) / (t - tp), (now[1] - ap[1]) / (t - tp)],
+                    _ => [0.0, 0.0],
+                };
+                let a = Accel { x_mps2: now[0] + slope[0] * h, y_mps2: now[1] + slope[1] * h };
                 self.advance(t + h, a)?;
+                self.previous_input = Some((t, now));
                 self.input_changed = false;
             }
         }
@@ -388,6 +413,8 @@ pub unsafe extern "C" fn fmi2Reset(c: *mut c_void) -> Fmi2Status {
     i.phase = Phase::Instantiated;
     i.values.iter_mut().for_each(|v| *v = 0.0);
     i.input_derivatives.iter_mut().for_each(|v| *v = 0.0);
+    i.derivatives_set = false;
+    i.previous_input = None;
     i.time_s = i.start_s;
     OK
 }
@@ -484,6 +511,7 @@ pub unsafe extern "C" fn fmi2SetRealInputDerivatives(c: *mut c_void, vr: *const 
             }
             i.input_derivatives[r] = v;
         }
+        i.derivatives_set = true;
         OK
     })
 }
