@@ -2,7 +2,7 @@
 //! [--threads N] [--trials ID,ID] [--force]`.
 
 use crate::error::Result;
-use crate::fit::{fit_dataset, settings_from_template, FitSettings, RunOptions};
+use crate::fit::{fit_dataset, RunOptions};
 use crate::modelfile::ModelFile;
 use std::path::PathBuf;
 
@@ -63,23 +63,15 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let ds = crate::data::load_dataset(&args.dataset)?;
     let template = args.model.as_deref().map(ModelFile::load).transpose()?;
-    let mut settings = FitSettings { window_s: args.window_s, seed: args.seed, ..FitSettings::default() };
-    let o = &mut settings.optimizer;
-    if let Some(v) = args.particles {
-        o.particles = v.max(2);
-    }
-    if let Some(v) = args.iterations {
-        o.iterations = v;
-    }
-    if let Some(v) = args.polish_starts {
-        o.polish_starts = v.max(1);
-    }
-    if let Some(v) = args.polish_iterations {
-        o.polish_iterations = v;
-    }
-    if let (Some(t), Some(p)) = (&template, &args.model) {
-        settings_from_template(t, p, &mut settings)?;
-    }
+    let fit_opts = crate::fit::settings::FitOptions {
+        window_s: args.window_s,
+        seed: args.seed,
+        particles: args.particles,
+        iterations: args.iterations,
+        polish_starts: args.polish_starts,
+        polish_iterations: args.polish_iterations,
+    };
+    let settings = crate::fit::settings::fit_settings(&fit_opts, template.as_ref().zip(args.model.as_deref()))?;
     let out_dir = args.out.clone().unwrap_or_else(|| crate::fit::default_fits_dir(&args.dataset));
     let opts = RunOptions {
         out_dir: out_dir.clone(),

@@ -11,6 +11,7 @@ pub mod identify;
 pub mod layout;
 pub mod optimize;
 pub mod problem;
+pub mod settings;
 
 pub use optimize::OptimizerSettings;
 pub use problem::Bounds;

@@ -267,24 +267,16 @@ fn check_settings(s: &FitRequestSettings) -> Result<(), ProtoError> {
     Ok(())
 }
 
-/// The settings of `occufit fit` for the same options (the same clamping of the optimiser's).
+/// The settings of `occufit fit` for the same options (`fit::settings::fit_settings`, which the
+/// command uses too).
 fn fit_settings(s: &FitRequestSettings, template: Option<&ModelFile>) -> Result<FitSettings, ProtoError> {
-    let mut settings = FitSettings { window_s: s.window_s, seed: s.seed.unwrap_or(0), ..FitSettings::default() };
-    let o = &mut settings.optimizer;
-    if let Some(v) = s.particles {
-        o.particles = v.max(2);
-    }
-    if let Some(v) = s.iterations {
-        o.iterations = v;
-    }
-    if let Some(v) = s.polish_starts {
-        o.polish_starts = v.max(1);
-    }
-    if let Some(v) = s.polish_iterations {
-        o.polish_iterations = v;
-    }
-    if let Some(t) = template {
-        fit::settings_from_template(t, Path::new("hello.model"), &mut settings).map_err(|e| ProtoError::new("bad_model", e.to_string()).field("model.fit"))?;
-    }
-    Ok(settings)
+    let opts = fit::settings::FitOptions {
+        window_s: s.window_s,
+        seed: s.seed.unwrap_or(0),
+        particles: s.particles,
+        iterations: s.iterations,
+        polish_starts: s.polish_starts,
+        polish_iterations: s.polish_iterations,
+    };
+    fit::settings::fit_settings(&opts, template.map(|t| (t, Path::new("hello.model")))).map_err(|e| ProtoError::new("bad_model", e.to_string()).field("model.fit"))
 }
