@@ -43,11 +43,11 @@ fn step_round_trip(c: &mut Criterion) {
     example.controller.onset_s = Some(0.0);
     let example = serde_json::to_string(&example).unwrap();
     for (name, hello) in [
-        ("serve controller step round trip (JSON, loopback)", r#"{"type":"hello","version":1,"mode":"controller","default_model":"sagittal","onset_s":0.0}"#.to_string()),
         (
-            "serve controller step round trip, every block (JSON, loopback)",
-            format!(r#"{{"type":"hello","version":1,"mode":"controller","model":{example}}}"#),
+            "serve controller step round trip (JSON, loopback)",
+            r#"{"type":"hello","version":1,"mode":"controller","default_model":"sagittal","onset_s":0.0}"#.to_string(),
         ),
+        ("serve controller step round trip, every block (JSON, loopback)", format!(r#"{{"type":"hello","version":1,"mode":"controller","model":{example}}}"#)),
     ] {
         let mut conn = Conn::open(addr, &hello);
         let mut t = 0.0f64;

@@ -252,7 +252,9 @@ fn occupant_fmu_with_every_block_validates_and_reproduces_simulate() {
             wb2 = wb2.max((r[col("belt_force_kN")] - belt[i]).abs());
             wb5 = wb5.max((r[col("belt_force_kN")] - fine_belt[i]).abs());
         }
-        eprintln!("simulate_fmu {plane:?}, every block, 5 ms: {w2:.2e} deg, belt {wb2:.2e} kN from occufit simulate; {w5:.2e} deg, {wb5:.2e} kN at its 5 ms step");
+        eprintln!(
+            "simulate_fmu {plane:?}, every block, 5 ms: {w2:.2e} deg, belt {wb2:.2e} kN from occufit simulate; {w5:.2e} deg, {wb5:.2e} kN at its 5 ms step"
+        );
         assert!(w5 < 1e-4 && wb5 < 1e-3 * peak, "{plane:?}: {w5} deg, {wb5} kN at the same step");
         assert!(w2 < 3e-3 && wb2 < 0.01 * peak, "{plane:?}: {w2} deg, {wb2} kN");
     }
@@ -301,4 +303,42 @@ fn controller_fmu_with_every_block_answers_as_the_server() {
         moved = moved.max((w[0] - want[0][0]).abs());
     }
     assert!(moved > 5.0, "the torques must change along the run ({moved} N m)");
+}
+
+#[test]
+fn controller_fmu_with_every_controller_block_coupled_to_a_plant_reproduces_simulate() {
+    use occufit::signal::Plane;
+    // The plant is the Python body of tests/serve_support/protocol_client.py (the chain with the
+    // passive joints; contacts and belt removed from the model, that body has none), driven by
+    // the controller FMU (delay, two lags, reference weights) under FMPy, RK4 at 0.5 ms, one
+    // FMU evaluation per stage: as the TCP coupling, within 1e-3 deg of `occufit simulate`.
+    for (plane, peak_g) in [(Plane::Sagittal, -0.9), (Plane::Lateral, 0.6)] {
+        let dir = tempfile::tempdir().unwrap();
+        let mut m = every_block(plane);
+        m.contacts = None;
+        m.belt = None;
+        let fmu = make_fmu(dir.path(), &m, "controller");
+        let pulse = ramp_pulse(-0.2, 1.0, 0.01, 0.0, peak_g);
+        let mut csv = String::from("time_s,accel_x_mps2,accel_y_mps2\n");
+        for (t, a) in pulse.time_s.iter().zip(&pulse.a_h_mps2) {
+            let (x, y) = if plane == Plane::Sagittal { (*a, 0.0) } else { (0.0, -*a) };
+            csv.push_str(&format!("{t:?},{x:?},{y:?}\n"));
+        }
+        let pulse_csv = dir.path().join("pulse.csv");
+        std::fs::write(&pulse_csv, csv).unwrap();
+        let model = dir.path().join("controller.json");
+        let out: std::collections::HashMap<String, Vec<f64>> =
+            serde_json::from_str(&py(&["couple", fmu.to_str().unwrap(), model.to_str().unwrap(), pulse_csv.to_str().unwrap(), "0.0005"])).unwrap();
+        let want = simulate(&m, &pulse, &pulse.time_s, &SimOptions::default()).unwrap();
+        let mut worst = 0.0f64;
+        for (i, t) in pulse.time_s.iter().enumerate() {
+            let got = out.get(&format!("{t:?}")).unwrap_or_else(|| panic!("no coupled state at {t}"));
+            for k in 0..2 {
+                worst = worst.max((got[k] - want.angles_deg[k][i]).abs());
+            }
+        }
+        let moved = want.angles_deg[1].iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        eprintln!("controller FMU coupled under FMPy, {plane:?}: {worst:.2e} deg from occufit simulate (head moves {moved:.1} deg)");
+        assert!(worst < 1e-3 && moved > 1.0, "{plane:?}: {worst} deg");
+    }
 }

@@ -44,7 +44,8 @@ fn write_pulse(path: &Path, plane: Plane) {
 }
 
 fn simulate_cli(model: &Path, pulse: &Path, out: &Path) {
-    let o = Command::new(env!("CARGO_BIN_EXE_occufit")).arg("simulate").arg("--model").arg(model).arg("--pulse").arg(pulse).arg("--out").arg(out).output().unwrap();
+    let o =
+        Command::new(env!("CARGO_BIN_EXE_occufit")).arg("simulate").arg("--model").arg(model).arg("--pulse").arg(pulse).arg("--out").arg(out).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 

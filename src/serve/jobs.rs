@@ -278,5 +278,6 @@ fn fit_settings(s: &FitRequestSettings, template: Option<&ModelFile>) -> Result<
         polish_starts: s.polish_starts,
         polish_iterations: s.polish_iterations,
     };
-    fit::settings::fit_settings(&opts, template.map(|t| (t, Path::new("hello.model")))).map_err(|e| ProtoError::new("bad_model", e.to_string()).field("model.fit"))
+    fit::settings::fit_settings(&opts, template.map(|t| (t, Path::new("hello.model"))))
+        .map_err(|e| ProtoError::new("bad_model", e.to_string()).field("model.fit"))
 }

@@ -24,6 +24,7 @@
 //! extension code (`control::muscles`, `sim::ext`); what each block does in each mode is said
 //! there. The base model runs on the components here.
 
+use super::stepper_ext::{ControllerExt, OccupantExt};
 use crate::control::{ComputedTorque, Controller, Schedule};
 use crate::error::{Error, Result};
 use crate::model::Chain;
@@ -33,7 +34,6 @@ use crate::signal::Pulse;
 use crate::signal::{G0_MPS2, ONSET_HOLD_S, ONSET_THRESHOLD_G};
 use crate::sim::{run_general_states, SimOptions};
 use crate::with_chain_size;
-use super::stepper_ext::{ControllerExt, OccupantExt};
 use nalgebra::SVector;
 
 /// The vehicle acceleration in the vehicle frame (ISO 8855), m/s^2.
@@ -488,7 +488,9 @@ pub fn controller_from_model(model: &ModelFile, opts: &StepOptions) -> Result<Bo
     let tr = model.controller.reaction_time_s;
     if uses_extension_path(model) {
         let committed = TimingState::new(onset, tr);
-        return Ok(with_chain_size!(n, N => Box::new(ControllerExt::<N>::new(model, committed, keep_s(model), opts.demand_from_first_step)) as Box<dyn SteppingController>));
+        return Ok(
+            with_chain_size!(n, N => Box::new(ControllerExt::<N>::new(model, committed, keep_s(model), opts.demand_from_first_step)) as Box<dyn SteppingController>),
+        );
     }
     Ok(with_chain_size!(n, N => Box::new(ControllerN::<N> {
         core: core_for::<N>(model),

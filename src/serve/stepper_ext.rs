@@ -27,7 +27,9 @@
 //! `tp`, the delayed kinks, the retraction table, located contact and belt switches). The cost of
 //! an advance grows with the number of samples received (about 0.3 us per sample).
 
-use super::stepper::{advance_history, check_time, joint_torques, Accel, ControlOutput, History, OccupantState, SteppingController, SteppingOccupant, Timing, TimingState};
+use super::stepper::{
+    advance_history, check_time, joint_torques, Accel, ControlOutput, History, OccupantState, SteppingController, SteppingOccupant, Timing, TimingState,
+};
 use crate::control::muscles::Muscles;
 use crate::control::Schedule;
 use crate::error::{Error, Result};
@@ -201,7 +203,15 @@ impl<const N: usize> ControllerExt<N> {
     /// Without a delay the command inside the interval is not known (it depends on the body's
     /// state there) and is taken linear; with a delay `d >= tb - ta` it is a function of the
     /// committed history only, evaluated at `LAG_PIECES - 1` inner points, linear between them.
-    fn lag_over(&mut self, x1: SVector<f64, N>, x2: SVector<f64, N>, ta: f64, ua: SVector<f64, N>, tb: f64, ub: SVector<f64, N>) -> (SVector<f64, N>, SVector<f64, N>) {
+    fn lag_over(
+        &mut self,
+        x1: SVector<f64, N>,
+        x2: SVector<f64, N>,
+        ta: f64,
+        ua: SVector<f64, N>,
+        tb: f64,
+        ub: SVector<f64, N>,
+    ) -> (SVector<f64, N>, SVector<f64, N>) {
         let d = self.mus.delay_s;
         if !(d > 0.0 && tb - ta <= d) || LAG_PIECES == 1 {
             return self.prop.advance(&x1, &x2, &ua, &ub, tb - ta);
@@ -209,7 +219,12 @@ impl<const N: usize> ControllerExt<N> {
         let (mut x1, mut x2, mut s0, mut u0) = (x1, x2, ta, ua);
         let hp = (tb - ta) / LAG_PIECES as f64;
         for i in 1..=LAG_PIECES {
-            let (s1, u1) = if i == LAG_PIECES { (tb, ub) } else { let s1 = ta + i as f64 * hp; (s1, self.command(s1, false)) };
+            let (s1, u1) = if i == LAG_PIECES {
+                (tb, ub)
+            } else {
+                let s1 = ta + i as f64 * hp;
+                (s1, self.command(s1, false))
+            };
             (x1, x2) = self.prop.advance(&x1, &x2, &u0, &u1, s1 - s0);
             (s0, u0) = (s1, u1);
         }

@@ -3,8 +3,13 @@
   fmpy_driver.py validate X.fmu                   -> JSON list of validation problems
   fmpy_driver.py simulate X.fmu PULSE.csv DT      -> CSV of simulate_fmu's result (input table = the pulse)
   fmpy_driver.py slave X.fmu STEPS.json           -> JSON list of outputs, one per step
+  fmpy_driver.py couple X.fmu MODEL.json PULSE.csv H -> JSON {time: [relative angles, deg]}
 STEPS.json: {"start": t0, "steps": [{"t": t, "set": {name: value}, "der": {name: d}, "h": h}, ...]};
 per step: set inputs (and input derivatives), read every output at t, then doStep(t, h) if h > 0.
+couple: a controller FMU drives the body of tests/serve_support/protocol_client.py (the chain
+with passive joints) by classical RK4 with steps of at most H onto the pulse's samples (PULSE.csv:
+time_s, accel_x_mps2, accel_y_mps2); each stage sets the inputs at its time and reads the
+torques (doStep moves the FMU to the next stage time; a stage at the same time re-evaluates).
 """
 import json
 import sys
@@ -54,8 +59,79 @@ def main():
         s.terminate()
         s.freeInstance()
         print(json.dumps(out))
+    elif cmd == "couple":
+        print(json.dumps(couple(fmu, sys.argv[3], sys.argv[4], float(sys.argv[5]))))
     else:
         raise SystemExit(f"unknown command {cmd}")
+
+
+def couple(fmu, model_path, pulse_path, h_max):
+    import math
+    import os
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "serve_support"))
+    from protocol_client import Body, read_csv
+
+    model = json.load(open(model_path))
+    pulse = read_csv(pulse_path)
+    plane = model["plane"]
+    names = [s["name"] for s in model["segments"]]
+    body = Body(model)
+    md = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    d = extract(fmu)
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")
+    ts = pulse["time_s"]
+    ah = [pulse["accel_x_mps2"][i] if plane == "sagittal" else -pulse["accel_y_mps2"][i] for i in range(len(ts))]
+    s.instantiate()
+    s.setupExperiment(startTime=ts[0])
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    clock = [ts[0]]
+    in_names = ["accel_x_mps2", "accel_y_mps2"] + [n + "_angle_rad" for n in names] + [n + "_rate_radps" for n in names]
+    out_vrs = [vr[n + "_joint_torque_nm"] for n in names]
+
+    def f(t, a_h, phi, w):
+        if t > clock[0]:
+            s.doStep(currentCommunicationPoint=clock[0], communicationStepSize=t - clock[0])
+            clock[0] = t
+        acc = [a_h, 0.0] if plane == "sagittal" else [0.0, -a_h]
+        s.setReal([vr[n] for n in in_names], acc + list(phi) + list(w))
+        return body.accel(phi, w, a_h, s.getReal(out_vrs))
+
+    tp = model["controller"]["onset_s"] + model["controller"]["reaction_time_s"]
+    knots = sorted(set(ts[1:]) | ({tp} if ts[0] < tp <= ts[-1] else set()))
+    phi, w, t = list(body.phi0), [0.0, 0.0], ts[0]
+    out = {repr(ts[0]): [0.0, 0.0]}
+    seg = 0
+    for b in knots:
+        while seg + 1 < len(ts) - 1 and ts[seg + 1] <= t:
+            seg += 1
+        t0, t1 = ts[seg], ts[seg + 1]
+        a_lin = lambda x: ah[seg] + (ah[seg + 1] - ah[seg]) * (x - t0) / (t1 - t0)
+        n = max(1, math.ceil((b - t) / h_max - 1e-9))
+        h = (b - t) / n
+        for k in range(n):
+            end = b if k == n - 1 else t + h
+            hh = end - t
+            tm = t + 0.5 * hh
+            k1 = f(t, a_lin(t), phi, w)
+            p2 = [phi[i] + 0.5 * hh * w[i] for i in range(2)]
+            w2 = [w[i] + 0.5 * hh * k1[i] for i in range(2)]
+            k2 = f(tm, a_lin(tm), p2, w2)
+            p3 = [phi[i] + 0.5 * hh * w2[i] for i in range(2)]
+            w3 = [w[i] + 0.5 * hh * k2[i] for i in range(2)]
+            k3 = f(tm, a_lin(tm), p3, w3)
+            p4 = [phi[i] + hh * w3[i] for i in range(2)]
+            w4 = [w[i] + hh * k3[i] for i in range(2)]
+            k4 = f(end, a_lin(end), p4, w4)
+            phi = [phi[i] + hh / 6 * (w[i] + 2 * w2[i] + 2 * w3[i] + w4[i]) for i in range(2)]
+            w = [w[i] + hh / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(2)]
+            t = end
+        out[repr(b)] = [math.degrees(phi[i] - body.phi0[i]) for i in range(2)]
+    s.terminate()
+    s.freeInstance()
+    return out
 
 
 if __name__ == "__main__":
