@@ -333,8 +333,8 @@ fn controller_fmu_with_every_controller_block_coupled_to_a_plant_reproduces_simu
         let mut worst = 0.0f64;
         for (i, t) in pulse.time_s.iter().enumerate() {
             let got = out.get(&format!("{t:?}")).unwrap_or_else(|| panic!("no coupled state at {t}"));
-            for k in 0..2 {
-                worst = worst.max((got[k] - want.angles_deg[k][i]).abs());
+            for (g, col) in got.iter().zip(&want.angles_deg) {
+                worst = worst.max((g - col[i]).abs());
             }
         }
         let moved = want.angles_deg[1].iter().fold(0.0f64, |a, v| a.max(v.abs()));

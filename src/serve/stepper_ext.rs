@@ -429,7 +429,7 @@ mod tests {
         let (x0, u0, u1, h) = (SVector::<f64, 1>::new(2.0), SVector::<f64, 1>::new(-1.0), SVector::<f64, 1>::new(3.0), 0.013);
         let (x1, _) = p.advance(&x0, &x0, &u0, &u1, h);
         let e = (-h / 0.04f64).exp();
-        let want = 2.0 * e + -1.0 * (1.0 - e) + 4.0 * (1.0 - 0.04 * (1.0 - e) / h);
+        let want = 2.0 * e - (1.0 - e) + 4.0 * (1.0 - 0.04 * (1.0 - e) / h);
         assert!((x1[0] - want).abs() < 1e-13, "{} vs {want}", x1[0]);
         // Two equal lags with a constant input: x2 = u + (x0 - u)(1 + h/tau) e^(-h/tau) from x1 = x2 = x0.
         let mut p = LagPropagator::new(&[0.02, 0.02]);
