@@ -1,7 +1,7 @@
 //! The stepping components for a model with extension blocks (`extensions.md`), built on the
 //! simulator's own code: the controller law is [`Muscles`] (`control::muscles`, reference
-//! weights included), the occupant is integrated by [`run_ext`] (`sim::ext`: passive joints,
-//! contacts, belt, delay, lags, switch location).
+//! weights included), the occupant is integrated by `sim::ext`'s integrator ([`ExtStepper`]:
+//! passive joints, contacts, belt, delay, lags, switch location).
 //!
 //! Controller mode (somebody else's body):
 //! - *Passive joints, contacts, belt* belong to the client's body: the controller's internal
@@ -21,11 +21,12 @@
 //! - The time rule of the module docs holds: samples, lag states and the acceleration are
 //!   committed only when a later time arrives.
 //!
-//! Occupant mode: every advance re-runs [`run_ext`] from `t_start` over the samples received so
-//! far (the committed ones and the message's own, linear in between), so the state after each
-//! advance is `occufit simulate`'s on that pulse by construction (the same knots: sample times,
-//! `tp`, the delayed kinks, the retraction table, located contact and belt switches). The cost of
-//! an advance grows with the number of samples received (about 0.3 us per sample).
+//! Occupant mode: the simulator's extension integrator, resumable (`sim::ext::stepping`, the
+//! same steps as `run_ext` in the same order), is advanced from the last committed time to the
+//! message's time over the samples received (linear in between); a checkpoint at the committed
+//! time serves repeated times. The state after each advance is `occufit simulate`'s on that pulse
+//! (the same knots: sample times, `tp`, the delayed kinks, the retraction table, located contact
+//! and belt switches), and an advance integrates its own interval only.
 
 use super::stepper::{
     advance_history, check_time, joint_torques, Accel, ControlOutput, History, OccupantState, SteppingController, SteppingOccupant, Timing, TimingState,
@@ -37,7 +38,7 @@ use crate::model::body::{Body, Trig};
 use crate::model::Chain;
 use crate::modelfile::ModelFile;
 use crate::signal::Plane;
-use crate::sim::ext::{run_ext, ExtOut};
+use crate::sim::ext::stepping::{Checkpoint, ExtStepper};
 use crate::sim::SimOptions;
 use nalgebra::{SMatrix, SVector};
 
@@ -331,12 +332,15 @@ pub(super) struct OccupantExt<const N: usize> {
     plane: Plane,
     columns: Vec<String>,
     opts: SimOptions,
-    /// Every sample received (never pruned: each advance re-runs from the start).
+    /// Every sample received (the integrator's knot lists are the pulse's sample times).
     hist: History,
     committed: TimingState,
     pending: Option<(f64, TimingState)>,
     given_onset: Option<f64>,
     tr: f64,
+    /// The integrator (at the pending time after an advance), and its checkpoint at the last
+    /// committed time.
+    run: Option<(ExtStepper<N>, Checkpoint<N>)>,
 }
 
 impl<const N: usize> OccupantExt<N> {
@@ -353,6 +357,7 @@ impl<const N: usize> OccupantExt<N> {
             pending: None,
             given_onset,
             tr,
+            run: None,
         }
     }
 
@@ -364,6 +369,10 @@ impl<const N: usize> OccupantExt<N> {
             belt_force_kn: self.body.belt.as_ref().map(|_| tension_n / 1000.0),
             timing,
         }
+    }
+
+    fn ctl(&self, tp: f64) -> Muscles<N> {
+        Muscles { schedule: Schedule { tp_s: tp, ..self.mus.schedule }, ..self.mus }
     }
 }
 
@@ -384,6 +393,9 @@ impl<const N: usize> SteppingOccupant for OccupantExt<N> {
             self.hist.push_pending(t, a_h);
             self.hist.pending = false;
             self.committed = timing;
+            let stepper = ExtStepper::new(&self.body, &self.ctl(timing.tp()), &self.hist.pulse);
+            let cp = stepper.checkpoint();
+            self.run = Some((stepper, cp));
             let (phi0, zero) = (self.body.phi0, SVector::<f64, N>::zeros());
             let tension = self.body.belt_tension(t, &phi0, &zero);
             return Ok(self.output(phi0, zero, tension, timing.timing));
@@ -392,21 +404,31 @@ impl<const N: usize> SteppingOccupant for OccupantExt<N> {
         if pending_t != Some(t) {
             check_time(t, &self.hist, "advance")?;
         }
+        let Some((mut stepper, mut cp)) = self.run.take() else {
+            return Err(Error::Invalid("advance: the occupant has no state; start again".into()));
+        };
+        match pending_t {
+            Some(pt) if t > pt => cp = stepper.checkpoint(),
+            Some(_) => stepper.restore(&cp),
+            None => {}
+        }
         advance_history(&mut self.hist, &mut self.committed, &mut self.pending, t);
         let mut timing = self.committed;
         timing.observe(t, a_h);
         self.hist.push_pending(t, a_h);
-        let ctl = Muscles { schedule: Schedule { tp_s: timing.tp(), ..self.mus.schedule }, ..self.mus };
-        let mut phi = [SVector::<f64, N>::zeros()];
-        let mut w = [SVector::<f64, N>::zeros()];
-        let mut tension = [0.0];
-        run_ext(&self.body, &ctl, &self.hist.pulse, &[t], &self.opts, ExtOut { phi: &mut phi, tension_n: Some(&mut tension), rates: Some(&mut w) });
-        if phi[0].iter().chain(w[0].iter()).any(|v| !v.is_finite()) {
+        let ctl = self.ctl(timing.tp());
+        stepper.advance(&self.body, &ctl, &self.hist.pulse, t, &self.opts);
+        let (phi, w) = stepper.state();
+        if phi.iter().chain(w.iter()).any(|v| !v.is_finite()) {
             self.hist.drop_pending();
+            stepper.restore(&cp);
+            self.run = Some((stepper, cp));
             return Err(Error::Invalid("the occupant's state is no longer finite (the simulation diverged)".into()));
         }
+        let tension = self.body.belt_tension(t, &phi, &w);
+        self.run = Some((stepper, cp));
         self.pending = Some((t, timing));
-        Ok(self.output(phi[0], w[0], tension[0], timing.timing))
+        Ok(self.output(phi, w, tension, timing.timing))
     }
 
     fn timing(&self) -> Timing {
@@ -421,6 +443,46 @@ impl<const N: usize> SteppingOccupant for OccupantExt<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn occupant_advances_equal_run_ext_at_every_sample() {
+        use crate::sim::ext::{run_ext, ExtOut};
+        for ff in [crate::modelfile::Feedforward::Perceived, crate::modelfile::Feedforward::Delayed] {
+            for plane in [Plane::Sagittal, Plane::Lateral] {
+                let mut m = crate::modelfile::blocks::example_model(plane);
+                m.controller.onset_s = Some(0.0);
+                m.controller.feedforward = ff;
+                let t: Vec<f64> = (0..171).map(|i| -0.2 + i as f64 * 0.01).collect();
+                let sign = if plane == Plane::Sagittal { -1.0 } else { 1.0 };
+                let a: Vec<f64> = t.iter().map(|&x| if x <= 0.0 { 0.0 } else { 7.0 * sign * (x / 0.15).min(1.0) }).collect();
+                let pulse = crate::signal::Pulse::new(t.clone(), a.clone()).unwrap();
+                let mut occ = OccupantExt::<2>::new(&m, Some(0.0), SimOptions::default());
+                let body = Body::<2>::new(&m);
+                let mut ctl = muscles_for::<2>(&m);
+                ctl.schedule.tp_s = m.controller.reaction_time_s;
+                let mut phi = vec![SVector::<f64, 2>::zeros(); t.len()];
+                let mut tension = vec![0.0; t.len()];
+                run_ext(&body, &ctl, &pulse, &t, &SimOptions::default(), ExtOut { phi: &mut phi, tension_n: Some(&mut tension), rates: None });
+                let acc = |x: f64| if plane == Plane::Sagittal { Accel { x_mps2: x, y_mps2: 0.0 } } else { Accel { x_mps2: 0.0, y_mps2: -x } };
+                for i in 0..t.len() {
+                    if i % 4 == 2 {
+                        // A probe at this time with another acceleration, re-evaluated away.
+                        occ.advance_to(t[i], acc(a[i] + 3.0)).unwrap();
+                    }
+                    let s = occ.advance_to(t[i], acc(a[i])).unwrap();
+                    // The same steps in the same order: equal, but at the last sample, where
+                    // `run_ext` ends its run on the output time rather than on a knot within
+                    // 1e-12 s of it (a delayed kink): there to rounding.
+                    if i + 1 < t.len() {
+                        assert_eq!(s.angles_rad, vec![phi[i][0], phi[i][1]], "{ff:?} {plane:?} at {}", t[i]);
+                        assert_eq!(s.belt_force_kn, Some(tension[i] / 1000.0));
+                    } else {
+                        assert!((s.angles_rad[0] - phi[i][0]).abs() < 1e-12 && (s.angles_rad[1] - phi[i][1]).abs() < 1e-12);
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn lag_propagator_is_exact_for_a_linear_input() {

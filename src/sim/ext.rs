@@ -30,6 +30,8 @@ use crate::signal::Pulse;
 use crate::sim::SimOptions;
 use nalgebra::SVector;
 
+pub mod stepping;
+
 /// The integrated state: angles, rates and up to two lag states per joint torque.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Y<const N: usize> {
