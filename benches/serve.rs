@@ -2,7 +2,7 @@
 //! line and reads the `torques` line (target: median <= 100 us), for the base model and for the
 //! model with every extension block (`occufit model --example`: delay, two lags, reference
 //! weights). Also an occupant `advance` with every block at the 200th sample of a 100 Hz pulse
-//! (the occupant re-runs the extension integrator from the start at each advance).
+//! (a re-evaluation there: from the checkpoint at the 199th, one 10 ms interval).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use occufit::serve::{ServeConfig, Server};
