@@ -50,6 +50,12 @@ pub struct Args {
     /// Local polish: Nelder-Mead iterations per run
     #[arg(long)]
     pub polish_iterations: Option<u64>,
+    /// Scale the template to each trial's subject (mass_kg, height_cm in dataset.json) before fitting
+    #[arg(long)]
+    pub scale_by_subject: bool,
+    /// Warm starts: a folder of earlier fits (e.g. of a simpler structure) whose file of each trial starts the search
+    #[arg(long, value_name = "DIR")]
+    pub warm_from: Option<PathBuf>,
     /// No progress output
     #[arg(long, short)]
     pub quiet: bool,
@@ -71,7 +77,9 @@ pub fn run(args: Args) -> Result<()> {
         polish_starts: args.polish_starts,
         polish_iterations: args.polish_iterations,
     };
-    let settings = crate::fit::settings::fit_settings(&fit_opts, template.as_ref().zip(args.model.as_deref()))?;
+    let mut settings = crate::fit::settings::fit_settings(&fit_opts, template.as_ref().zip(args.model.as_deref()))?;
+    settings.scale_by_subject = args.scale_by_subject;
+    settings.warm_from = args.warm_from.clone();
     let out_dir = args.out.clone().unwrap_or_else(|| crate::fit::default_fits_dir(&args.dataset));
     let opts = RunOptions {
         out_dir: out_dir.clone(),

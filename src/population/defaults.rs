@@ -263,6 +263,18 @@ fn inside_band_counts(values: &[f64], lower: &[Option<f64>], upper: &[Option<f64
     (inside, count)
 }
 
+/// The median and quartiles of `values` on a linear scale (a reaction time, a weight, a free
+/// parameter searched linearly); `iqr_ln` then holds the linear q75 - q25.
+pub fn summarize_linear(name: &str, values: &[f64]) -> Result<ParameterSummary> {
+    if values.is_empty() || values.iter().any(|v| !v.is_finite()) {
+        return Err(Error::Invalid(format!("parameter {name}: expected finite values to summarise, got {values:?}")));
+    }
+    let mut v = values.to_vec();
+    v.sort_by(|a, b| a.total_cmp(b));
+    let (q25, q50, q75) = (quantile_sorted(&v, 0.25), quantile_sorted(&v, 0.5), quantile_sorted(&v, 0.75));
+    Ok(ParameterSummary { name: name.into(), value: q50, q25, q75, iqr_ln: q75 - q25, n: values.len() })
+}
+
 /// The median (in ln space) and quartiles of positive `values`.
 pub fn summarize_ln(name: &str, values: &[f64]) -> Result<ParameterSummary> {
     if values.is_empty() || values.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
@@ -443,32 +455,50 @@ impl PlaneBasis {
     /// ISO/TS 18571 ratings against the corridor curve `p` and the inside-band fractions.
     pub fn rate(&self, resp: &Response, p: f64) -> Result<SetRatings> {
         let r = self.window_idx();
+        // Per channel (in parallel, each a 10 kHz rating): the rating and the inside-band counts.
+        let per_channel = self
+            .corridors
+            .par_iter()
+            .map(|c| {
+                let y = resp.channels.get(&c.channel).ok_or_else(|| Error::Invalid(format!("the response has no channel `{}`", c.channel)))?;
+                let target = corridor_curve(c, p);
+                let (mut tt, mut ty, mut cy) = (Vec::new(), Vec::new(), Vec::new());
+                for i in r.clone() {
+                    if let Some(v) = target[i] {
+                        tt.push(self.time_s[i]);
+                        ty.push(v);
+                        cy.push(y[i]);
+                    }
+                }
+                let rating = rate((&tt, &ty), (&tt, &cy))?;
+                let lo = corridor_curve(c, 0.16);
+                let hi = corridor_curve(c, 0.84);
+                let (a, b) = inside_band_counts(&y[r.clone()], &lo[r.clone()], &hi[r.clone()]);
+                Ok((c.channel.clone(), Rating::from(&rating), a, b))
+            })
+            .collect::<Result<Vec<_>>>()?;
         let mut ratings = BTreeMap::new();
         let mut per = BTreeMap::new();
         let (mut inside, mut count) = (0, 0);
-        for c in &self.corridors {
-            let y = resp.channels.get(&c.channel).ok_or_else(|| Error::Invalid(format!("the response has no channel `{}`", c.channel)))?;
-            let target = corridor_curve(c, p);
-            let (mut tt, mut ty, mut cy) = (Vec::new(), Vec::new(), Vec::new());
-            for i in r.clone() {
-                if let Some(v) = target[i] {
-                    tt.push(self.time_s[i]);
-                    ty.push(v);
-                    cy.push(y[i]);
-                }
-            }
-            let rating = rate((&tt, &ty), (&tt, &cy))?;
-            ratings.insert(c.channel.clone(), Rating::from(&rating));
-            let lo = corridor_curve(c, 0.16);
-            let hi = corridor_curve(c, 0.84);
-            let (a, b) = inside_band_counts(&y[r.clone()], &lo[r.clone()], &hi[r.clone()]);
+        for (channel, rating, a, b) in per_channel {
+            ratings.insert(channel.clone(), rating);
             inside += a;
             count += b;
-            per.insert(c.channel.clone(), if b > 0 { a as f64 / b as f64 } else { f64::NAN });
+            per.insert(channel, if b > 0 { a as f64 / b as f64 } else { f64::NAN });
         }
         let frac = if count > 0 { inside as f64 / count as f64 } else { f64::NAN };
         Ok((ratings, frac, per))
     }
+}
+
+/// A default set before it is simulated and rated.
+struct SetSpec {
+    kind: OccupantType,
+    method: &'static str,
+    model: ModelFile,
+    p: f64,
+    trials: Vec<String>,
+    parameters: Vec<ParameterSummary>,
 }
 
 /// How `occufit defaults` runs.
@@ -480,8 +510,14 @@ pub struct DefaultsOptions {
     pub window_s: Option<f64>,
     /// How the types' representatives are chosen.
     pub bounds: RepresentativeBounds,
-    /// Settings of the corridor fits (the seed, bounds and optimiser of `occufit fit`).
+    /// Settings of the corridor fits (the seed, bounds and optimiser of `occufit fit`; with a
+    /// structure, its free parameters).
     pub settings: FitSettings,
+    /// The model structure of the sets (a template with extension blocks, e.g. the structure
+    /// `occufit compare` chose); `None`: the structure of the individual fits without free
+    /// parameters. The corridor fits free what `settings.free` names; the fit summaries take
+    /// the median of every fitted parameter, free ones included.
+    pub structure: Option<ModelFile>,
 }
 
 fn model_json(m: &ModelFile) -> Result<serde_json::Value> {
@@ -518,21 +554,28 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
     let mut pulses = Vec::new();
     let mut all_types = Vec::new();
     for (&plane, fits) in ds.maneuver.planes().iter().zip(&fits_by_plane) {
-        let template = match fits.first() {
-            Some(f) => {
+        let template = match (&opts.structure, fits.first()) {
+            (Some(t), _) => {
+                let mut m = t.clone();
+                m.fit = None;
+                m.controller.onset_s = None;
+                m
+            }
+            (None, Some(f)) => {
                 let mut m = f.model.clone();
                 m.fit = None;
                 m.controller.onset_s = None;
                 m
             }
-            None => template_for(None, plane),
+            (None, None) => template_for(None, plane),
         };
         let fw: FitWindows = fits.iter().map(|f| (f.record.trial_id.clone(), (f.record.onset_s, f.record.window_s))).collect();
         let types = dataset_types(ds, plane, window_s, &fw, opts.bounds)?;
         let basis = plane_basis(ds, plane, &template, window_s)?;
         pulses.push(RepresentativePulse { plane, time_s: basis.time_s.clone(), a_h_mps2: basis.pulse.a_h_mps2.clone() });
-        // (a) corridor fits, in parallel.
-        let mut corridor_sets: Vec<Option<DefaultSet>> = OccupantType::ALL
+        // (a) corridor fits, in parallel: the fitted models.
+        obs.start(&format!("default sets ({})", plane.as_str()), 2 * OccupantType::ALL.len() as u64);
+        let corridor_models: Vec<ModelFile> = OccupantType::ALL
             .par_iter()
             .map(|&kind| {
                 let p = target_probability(kind, basis.load_direction);
@@ -547,46 +590,67 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                     window_s,
                     file: opts.fits_dir.join(format!("{id}.json")),
                     hash: format!("{:016x}", fnv1a(&[format!("{:?}", trial.angles).as_bytes(), format!("{:?}", trial.accel_x_mps2).as_bytes()])),
+                    warm: Vec::new(),
                 };
                 let settings = FitSettings { window_s: Some(window_s), ..opts.settings.clone() };
                 let fit = fit_job(&job, &settings, &ds.name)?;
                 let mut model = fit.model.clone();
                 model.controller.onset_s = None;
-                basis.default_set(kind, "corridor-fit", plane, &model, p, Vec::new(), Vec::new())
+                obs.item_done(&format!("{} ({}) corridor fit done", kind.as_str(), plane.as_str()));
+                Ok(model)
             })
-            .collect::<Result<Vec<_>>>()?
-            .into_iter()
-            .map(Some)
-            .collect();
-        for kind in OccupantType::ALL {
+            .collect::<Result<Vec<_>>>()?;
+        // (b) per type the corridor fit, then the summary of the individual fits of that type.
+        let mut specs: Vec<SetSpec> = Vec::new();
+        for (kind, corridor_model) in OccupantType::ALL.into_iter().zip(corridor_models) {
             let p = target_probability(kind, basis.load_direction);
-            sets.extend(corridor_sets[kind as usize].take());
-            // (b) summary of the individual fits of this type.
+            specs.push(SetSpec { kind, method: "corridor-fit", model: corridor_model, p, trials: Vec::new(), parameters: Vec::new() });
             let members: Vec<&TrialFit> = fits.iter().filter(|f| types.type_of(&f.record.trial_id) == Some(kind)).collect();
             if members.is_empty() {
+                obs.item_done(&format!("{} ({}) fit summary: no trials of this type", kind.as_str(), plane.as_str()));
                 continue;
             }
-            let layout = ParamLayout::of_model(&template);
+            let names: Vec<String> = template.segments.iter().map(|s| s.name.clone()).collect();
+            let layout = ParamLayout::with_free(&names, if opts.structure.is_some() { &opts.settings.free } else { &[] });
             let member_values: Vec<Vec<f64>> = members.iter().map(|f| layout.pack_model(&f.model)).collect();
             let mut params = Vec::new();
             for (i, name) in layout.names().iter().enumerate() {
                 let vals: Vec<f64> = member_values.iter().map(|v| v[i]).collect();
-                params.push(summarize_ln(name, &vals)?);
+                params.push(if layout.kind(i) == crate::fit::layout::ParamKind::FreeLinear { summarize_linear(name, &vals)? } else { summarize_ln(name, &vals)? });
             }
             let values: Vec<f64> = params.iter().map(|p| p.value).collect();
-            let mut model = template.clone();
+            let mut model = if layout.has_free() {
+                crate::fit::free::with_values(&model_json(&template)?, layout.free(), &layout.free_values(&values))
+                    .map_err(|e| Error::Invalid(format!("the {} type's median free parameters make no valid model: {e}", kind.as_str())))?
+            } else {
+                template.clone()
+            };
             layout.apply(&values, &mut model);
             let ids: Vec<String> = members.iter().map(|f| f.record.trial_id.clone()).collect();
             model.fit = Some(serde_json::json!({
                 "method": "fit-summary",
-                "summary": "median of ln(value) over the individual fits of the type, exp'd; q25/q75 likewise; iqr_ln = q75 - q25 of ln(value)",
+                "summary": "median of ln(value) over the individual fits of the type, exp'd; q25/q75 likewise; iqr_ln = q75 - q25 of ln(value) (for linearly searched free parameters: median, quartiles and q75 - q25 on the linear scale)",
                 "dataset": ds.name,
                 "type": kind.as_str(),
                 "trials": ids,
                 "parameters": params,
             }));
-            sets.push(basis.default_set(kind, "fit-summary", plane, &model, p, ids, params)?);
+            specs.push(SetSpec { kind, method: "fit-summary", model, p, trials: ids, parameters: params });
         }
+        // (c) every set simulated once under the representative pulse and rated, in parallel
+        // (results in the order above).
+        let plane_sets = specs
+            .into_par_iter()
+            .map(|s| {
+                let set = basis.default_set(s.kind, s.method, plane, &s.model, s.p, s.trials, s.parameters);
+                if s.method == "fit-summary" {
+                    obs.item_done(&format!("{} ({}) fit summary done", s.kind.as_str(), plane.as_str()));
+                }
+                set
+            })
+            .collect::<Result<Vec<_>>>()?;
+        obs.finish();
+        sets.extend(plane_sets);
         all_types.push(PlaneTypes { plane, load_direction: basis.load_direction, types });
     }
     Ok(DefaultsFile {

@@ -29,6 +29,7 @@ pub struct Checkpoint<const N: usize> {
     trig_sensed: TrigCache<N>,
     cache_t: f64,
     cache_u: SVector<f64, N>,
+    switches: u32,
 }
 
 /// A run of the extended model from rest at `t_start`, advanced in pieces.
@@ -63,6 +64,7 @@ impl<const N: usize> ExtStepper<N> {
                 trig_sensed: TrigCache::new(),
                 cache_t: f64::NAN,
                 cache_u: zero,
+                switches: 0,
             },
             recs: Vec::new(),
             cursor: 0,
@@ -231,6 +233,12 @@ impl<const N: usize> ExtStepper<N> {
                         y = ys;
                         t = te;
                         modes ^= 1 << i;
+                        // As `run_ext`: beyond `max_switches` switches the run gives up (NaN).
+                        cp.switches += 1;
+                        if opts.max_switches.is_some_and(|m| cp.switches > m) {
+                            y.phi = SVector::repeat(f64::NAN);
+                            break 'interval;
+                        }
                         continue 'interval;
                     }
                     if d > 0.0 {
