@@ -12,6 +12,7 @@ pub mod layout;
 pub mod lm;
 pub mod optimize;
 pub mod problem;
+pub mod settings;
 
 pub use optimize::OptimizerSettings;
 pub use problem::Bounds;
