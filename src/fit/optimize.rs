@@ -7,8 +7,9 @@
 //! (low gains, Tr) in a box 15 % wider than the unit cube, clamped onto it; a scan of Tr at five
 //! points and two corner starts (every `kp_low` at its lower and at its upper bound) join the
 //! starts that are distinct in Tr; the polished best two are polished once more jointly in all
-//! parameters on the full cost ([`optimize`]). Otherwise the swarm and the polish work on the
-//! full cost over the unit cube, from the best distinct particles ([`optimize_full`]).
+//! parameters on the full cost ([`optimize`]). Otherwise the swarm works on the full cost over
+//! the unit cube and its best distinct particles, with any warm starts, are polished by the
+//! bounded Levenberg-Marquardt of [`super::lm`] ([`optimize_local`]).
 
 use super::problem::TrialProblem;
 use argmin::core::{CostFunction, Error as ArgminError, Executor, State};
@@ -117,10 +118,10 @@ where
 /// Global search then local polish. Deterministic for a given seed. Where the profile applies
 /// (perfect internal model, `perceived`), the swarm and the first polish work on the profiled
 /// cost over the 2N + 1 outer coordinates, and a final Nelder-Mead polishes all 4N + 1
-/// parameters jointly; otherwise everything works on the full cost.
+/// parameters jointly; otherwise [`optimize_local`] without warm starts.
 pub fn optimize<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerSettings, seed: u64) -> Result<Optimum, ArgminError> {
     if !problem.has_profile() {
-        return optimize_full(problem, settings, seed);
+        return optimize_local(problem, settings, seed, &[]);
     }
     let lay = problem.space.layout.profile();
     let d = lay.outer_dim();
@@ -208,8 +209,11 @@ pub fn describe(s: &OptimizerSettings, profiled: bool) -> String {
         )
     } else {
         format!(
-            "argmin ParticleSwarm ({} particles, {} iterations, seeded Xoshiro256++) over the unit cube (gains in log space), then argmin NelderMead from the {} best distinct particles ({} iterations, restarted once with a simplex a quarter the size), bounded by clamping plus a quadratic penalty",
-            s.particles, s.iterations, s.polish_starts, s.polish_iterations
+            "argmin ParticleSwarm ({} particles, {} iterations, seeded Xoshiro256++) over the unit cube (gains in log space) for candidates; the warm starts (--warm-from) and the {} best distinct particles each polished by a bounded, re-weighted Levenberg-Marquardt (channels weighted w_c / (2 RMSE_c scale_c) at each iterate, so that its Gauss-Newton model has the gradient of the cost; forward-difference Jacobian in the unit cube, steps projected onto the bounds with an active set, accepted only when the cost falls; at most {} Jacobians), in parallel; the best is kept",
+            s.particles,
+            s.iterations,
+            s.polish_starts,
+            (s.polish_iterations / 15).max(5)
         )
     }
 }
@@ -260,26 +264,6 @@ fn distinct_starts(mut cands: Vec<(f64, Vec<f64>)>, n: usize) -> Vec<Vec<f64>> {
         }
     }
     starts
-}
-
-/// Global search and polish on the full cost (any template).
-pub fn optimize_full<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerSettings, seed: u64) -> Result<Optimum, ArgminError> {
-    let d = problem.space.dim();
-    let rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
-    let pso = ParticleSwarm::new((vec![0.0; d], vec![1.0; d]), settings.particles).with_rng_generator(rng);
-    let res = Executor::new(UnitCost(problem), pso).configure(|s| s.max_iters(settings.iterations)).run()?;
-    let cands = swarm_candidates(res.state());
-    let starts = distinct_starts(cands, settings.polish_starts);
-    let mut best: Option<Optimum> = None;
-    for s in &starts {
-        let a = nelder_mead(problem, s, settings.simplex_step, settings.polish_iterations)?;
-        let b = nelder_mead(problem, &a.unit, settings.simplex_step * 0.25, settings.polish_iterations)?;
-        let o = if b.cost <= a.cost { b } else { a };
-        if best.as_ref().is_none_or(|x| o.cost < x.cost) {
-            best = Some(o);
-        }
-    }
-    Ok(best.expect("at least one start"))
 }
 
 /// [`optimize`] with warm starts (unit-cube points, e.g. a simpler structure's optimum with the
