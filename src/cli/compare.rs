@@ -75,7 +75,11 @@ pub fn table_text(f: &CompareFile) -> String {
             100.0 * t.at_bound_fraction,
             t.prediction_mean_cost.map(|p| format!("{p:.4}")).unwrap_or_else(|| "-".into()),
             iso.join("; "),
-            if c.name == f.chosen { "   <- chosen" } else { "" }
+            if c.name == f.chosen {
+                "   <- chosen".to_string()
+            } else {
+                c.ineligible_because.as_ref().map(|w| format!("   (not eligible: {w})")).unwrap_or_default()
+            }
         ));
     }
     s

@@ -25,7 +25,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The rule by which the dataset's structure is chosen, as written into `compare.json`.
-pub const RULE: &str = "lowest total BIC of the comparison (the sum over the trials of each trial's BIC); among the candidates whose total BIC is within 2 of the lowest (no positive evidence against them), the one with the fewest parameters per trial (the earlier on a tie)";
+pub const RULE: &str = "among the eligible candidates, the lowest total BIC of the comparison (the sum over the trials of each trial's BIC); among those whose total BIC is within 2 of the lowest (no positive evidence against them), the one with the fewest parameters per trial (the earlier on a tie). A candidate is not eligible when a parameter it adds to the candidate before it sits at a bound in more than half of the trials: the data do not determine that mechanism (at its no-effect bound they do not use it), so its BIC gain is not evidence for it";
+
+/// Share of trials above which a parameter at a bound makes its candidate ineligible ([`RULE`]).
+pub const MAX_AT_BOUND_SHARE: f64 = 0.5;
 
 /// BIC margin of [`RULE`].
 pub const BIC_TIE: f64 = 2.0;
@@ -184,6 +187,16 @@ pub struct CandidateEntry {
     pub trials: Vec<TrialEntry>,
     /// Over the dataset.
     pub totals: Totals,
+    /// Whether the candidate may be chosen ([`RULE`]).
+    #[serde(default = "yes")]
+    pub eligible: bool,
+    /// Why not, when it is not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ineligible_because: Option<String>,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// `compare.json`.
@@ -332,6 +345,7 @@ pub fn run_compare(ds: &Dataset, opts: &CompareOptions, obs: &dyn Observer) -> R
     };
     let mut entries = entries;
     common_criteria(&mut entries, &all.iter().map(|(_, f, _)| f.as_slice()).collect::<Vec<_>>());
+    mark_eligible(&mut entries);
     let chosen = choose(&entries);
     let file = CompareFile {
         dataset: ds.name.clone(),
@@ -380,11 +394,31 @@ fn common_criteria(entries: &mut [CandidateEntry], fits: &[&[TrialFit]]) {
     }
 }
 
+/// Mark the candidates that add a parameter at a bound in more than [`MAX_AT_BOUND_SHARE`] of
+/// the trials as not eligible ([`RULE`]).
+pub fn mark_eligible(entries: &mut [CandidateEntry]) {
+    for i in 1..entries.len() {
+        let before: Vec<String> = entries[i - 1].free.clone();
+        let n = entries[i].trials.len().max(1) as f64;
+        let mut why = Vec::new();
+        for p in entries[i].free.iter().filter(|p| !before.contains(p)) {
+            let k = entries[i].trials.iter().filter(|t| t.at_bound.contains(p)).count();
+            if k as f64 > MAX_AT_BOUND_SHARE * n {
+                why.push(format!("{p} at a bound in {k} of {} trials", entries[i].trials.len()));
+            }
+        }
+        if !why.is_empty() {
+            entries[i].eligible = false;
+            entries[i].ineligible_because = Some(why.join("; "));
+        }
+    }
+}
+
 /// The chosen candidate by [`RULE`].
 pub fn choose(entries: &[CandidateEntry]) -> String {
-    let min = entries.iter().map(|e| e.totals.bic).fold(f64::INFINITY, f64::min);
+    let min = entries.iter().filter(|e| e.eligible).map(|e| e.totals.bic).fold(f64::INFINITY, f64::min);
     let mut best: Option<&CandidateEntry> = None;
-    for e in entries {
+    for e in entries.iter().filter(|e| e.eligible) {
         if e.totals.bic <= min + BIC_TIE && best.is_none_or(|b| e.totals.n_params_per_trial < b.totals.n_params_per_trial) {
             best = Some(e);
         }
@@ -556,6 +590,8 @@ fn candidate_entry(ds: &Dataset, plane: Plane, c: &Candidate, fits: &[TrialFit],
         free: settings.free.iter().map(|f| f.path.clone()).collect(),
         trials,
         totals,
+        eligible: true,
+        ineligible_because: None,
     })
 }
 
