@@ -6,7 +6,7 @@ pub use super::layout::ParamKind;
 use super::layout::{ParamLayout, Slot};
 use crate::control::Schedule;
 use crate::signal::Pulse;
-use crate::sim::closed_form::{sweep, sweep_lanes, transition, LANES};
+use crate::sim::closed_form::{sse_lanes, sse_uniform, sweep, transition, LANES};
 use crate::sim::{Prepared, SimOptions};
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
@@ -452,31 +452,24 @@ impl<const N: usize> TrialProblem<N> {
                 let [kp_lo, kp_hi] = self.space.natural_range(ikp);
                 let [kd_lo, kd_hi] = self.space.natural_range(ikd);
                 // The squared error of this channel after tp for inner unit coordinates (a, b),
-                // missing samples (NaN) left out. The sums keep the order of four interleaved
-                // accumulators over the recurrence's four-sample chunks.
-                let n_chunked = 4 * ((y.len() - 1) / 4);
+                // missing samples (NaN) left out. With uniform spacing the sum is taken inside the
+                // recurrence (four interleaved accumulators over its four-sample chunks).
                 let mut sse = |a: f64, b: f64| -> f64 {
                     let kp = (kp_lo + (kp_hi - kp_lo) * a.clamp(0.0, 1.0)).exp();
                     let kd = (kd_lo + (kd_hi - kd_lo) * b.clamp(0.0, 1.0)).exp();
-                    let mut s = 0.0;
-                    let mut acc = [0.0f64; 4];
-                    let chunked = dt.is_some();
-                    sweep(kp, kd, e0, de0, tau0, times, dt, |i, e| {
-                        if chunked && i == n_chunked + 1 {
-                            s += acc[0] + acc[1] + acc[2] + acc[3];
-                            acc = [0.0; 4];
+                    match dt {
+                        Some(h) => sse_uniform(kp, kd, e0, de0, tau0, h, y, RAD_TO_DEG),
+                        None => {
+                            let mut s = 0.0;
+                            sweep(kp, kd, e0, de0, tau0, times, None, |i, e| {
+                                let d = e * RAD_TO_DEG - y[i];
+                                if !d.is_nan() {
+                                    s += d * d;
+                                }
+                            });
+                            s
                         }
-                        let d = e * RAD_TO_DEG - y[i];
-                        if d.is_nan() {
-                            return;
-                        }
-                        if chunked && i >= 1 && i <= n_chunked {
-                            acc[(i - 1) % 4] += d * d;
-                        } else {
-                            s += d * d;
-                        }
-                    });
-                    s + (acc[0] + acc[1] + acc[2] + acc[3])
+                    }
                 };
                 let mut best = ((0.5, 0.5), f64::INFINITY);
                 match (&self.grid, dt) {
@@ -491,13 +484,7 @@ impl<const N: usize> TrialProblem<N> {
                                 kk[l] = (g.kp, g.kd);
                                 pm[l] = g.p_dt;
                             }
-                            let mut acc = [0.0f64; LANES];
-                            sweep_lanes(&kk[..chunk.len()], &pm[..chunk.len()], e0, de0, tau0, y.len(), |l, i, e| {
-                                let d = e * RAD_TO_DEG - y[i];
-                                if !d.is_nan() {
-                                    acc[l] += d * d;
-                                }
-                            });
+                            let acc = sse_lanes(&kk[..chunk.len()], &pm[..chunk.len()], e0, de0, tau0, y, RAD_TO_DEG);
                             for l in 0..chunk.len() {
                                 if acc[l] < best.1 {
                                     best = ((chunk[l].a, chunk[l].b), acc[l]);

@@ -176,3 +176,100 @@ pub fn sweep_lanes(kp_kd: &[(f64, f64)], p_dt: &[[[f64; 2]; 2]], e0: f64, de0: f
         }
     }
 }
+
+/// `(e scale - y)^2`, or 0 where `y` is missing (NaN): adding it to a non-negative sum is the
+/// same as leaving the sample out, without a branch.
+#[inline(always)]
+fn masked_sq(e: f64, y: f64, scale: f64) -> f64 {
+    let d = e * scale - y;
+    if d.is_nan() {
+        0.0
+    } else {
+        d * d
+    }
+}
+
+/// The sum of squared differences `sum_i (e(t_i) scale - y_i)^2` over the uniform times
+/// `t_i = t_0 + i h` (`t_0` is `tau0_s` after perception), samples whose `y_i` is NaN left out:
+/// [`sweep`] with `uniform_dt_s = Some(h)` and the sum taken inside the recurrence. The sum is
+/// `d_0^2`, plus four interleaved accumulators (one per position in the four-sample chunks,
+/// added left to right), plus the samples after the last whole chunk in order: the same
+/// operations in the same order as the fit's profile has always summed them, so the result is
+/// bit-identical to summing what [`sweep`] visits that way.
+#[inline]
+#[allow(clippy::too_many_arguments)] // a numeric kernel: plain numbers keep it allocation-free
+pub fn sse_uniform(kp: f64, kd: f64, e0: f64, de0: f64, tau0_s: f64, h: f64, y: &[f64], scale: f64) -> f64 {
+    let n = y.len();
+    if n == 0 {
+        return 0.0;
+    }
+    let p0 = transition(kp, kd, tau0_s);
+    let mut e = p0[0][0] * e0 + p0[0][1] * de0;
+    let mut de = p0[1][0] * e0 + p0[1][1] * de0;
+    let mut s = 0.0;
+    s += masked_sq(e, y[0], scale);
+    let p1 = transition(kp, kd, h);
+    let p2 = mat2_mul(&p1, &p1);
+    let p3 = mat2_mul(&p2, &p1);
+    let p4 = mat2_mul(&p2, &p2);
+    let mut acc = [0.0f64; 4];
+    let mut i = 1;
+    for c in y[1..].chunks_exact(4) {
+        let e1 = p1[0][0] * e + p1[0][1] * de;
+        let e2 = p2[0][0] * e + p2[0][1] * de;
+        let e3 = p3[0][0] * e + p3[0][1] * de;
+        let e4 = p4[0][0] * e + p4[0][1] * de;
+        de = p4[1][0] * e + p4[1][1] * de;
+        e = e4;
+        acc[0] += masked_sq(e1, c[0], scale);
+        acc[1] += masked_sq(e2, c[1], scale);
+        acc[2] += masked_sq(e3, c[2], scale);
+        acc[3] += masked_sq(e4, c[3], scale);
+        i += 4;
+    }
+    s += acc[0] + acc[1] + acc[2] + acc[3];
+    while i < n {
+        let e1 = p1[0][0] * e + p1[0][1] * de;
+        de = p1[1][0] * e + p1[1][1] * de;
+        e = e1;
+        s += masked_sq(e, y[i], scale);
+        i += 1;
+    }
+    s
+}
+
+/// [`sse_uniform`] for [`LANES`] gain pairs at once (their transition matrices over the spacing
+/// precomputed in `p_dt`), each lane summed in sample order; lanes past `kp_kd.len()` give 0.
+/// Bit-identical to summing what [`sweep_lanes`] visits in order, missing samples left out.
+#[inline]
+pub fn sse_lanes(kp_kd: &[(f64, f64)], p_dt: &[[[f64; 2]; 2]], e0: f64, de0: f64, tau0_s: f64, y: &[f64], scale: f64) -> [f64; LANES] {
+    let lanes = kp_kd.len().min(LANES);
+    let mut acc = [0.0f64; LANES];
+    if y.is_empty() || lanes == 0 {
+        return acc;
+    }
+    let mut se = [0.0f64; LANES];
+    let mut sd = [0.0f64; LANES];
+    let mut pm = [[[0.0f64; 2]; 2]; LANES];
+    for l in 0..lanes {
+        let (kp, kd) = kp_kd[l];
+        let p0 = transition(kp, kd, tau0_s);
+        se[l] = p0[0][0] * e0 + p0[0][1] * de0;
+        sd[l] = p0[1][0] * e0 + p0[1][1] * de0;
+        pm[l] = p_dt[l];
+        acc[l] += masked_sq(se[l], y[0], scale);
+    }
+    for &yi in &y[1..] {
+        for l in 0..LANES {
+            let p = &pm[l];
+            let (e, de) = (se[l], sd[l]);
+            se[l] = p[0][0] * e + p[0][1] * de;
+            sd[l] = p[1][0] * e + p[1][1] * de;
+            acc[l] += masked_sq(se[l], yi, scale);
+        }
+    }
+    for a in acc.iter_mut().skip(lanes) {
+        *a = 0.0;
+    }
+    acc
+}
