@@ -6,7 +6,7 @@ pub use super::layout::ParamKind;
 use super::layout::{ParamLayout, Slot};
 use crate::control::Schedule;
 use crate::signal::Pulse;
-use crate::sim::closed_form::{sse_lanes, sse_uniform, sweep, transition, LANES};
+use crate::sim::closed_form::{sse_lanes, sse_uniform, sweep, transition, SSE_LANES};
 use crate::sim::{Prepared, SimOptions};
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
@@ -474,17 +474,17 @@ impl<const N: usize> TrialProblem<N> {
                 let mut best = ((0.5, 0.5), f64::INFINITY);
                 match (&self.grid, dt) {
                     (Some(grid), Some(_)) => {
-                        // Grid phase, LANES candidates at a time: their transition matrices over
+                        // Grid phase, SSE_LANES candidates at a time: their transition matrices over
                         // the uniform spacing are precomputed, and the independent recurrences
                         // interleave in one loop.
-                        for chunk in grid.chunks(LANES) {
-                            let mut kk = [(0.0f64, 0.0f64); LANES];
-                            let mut pm = [[[0.0f64; 2]; 2]; LANES];
+                        for chunk in grid.chunks(SSE_LANES) {
+                            let mut kk = [(0.0f64, 0.0f64); SSE_LANES];
+                            let mut pm = [[[0.0f64; 2]; 2]; SSE_LANES];
                             for (l, g) in chunk.iter().enumerate() {
                                 kk[l] = (g.kp, g.kd);
                                 pm[l] = g.p_dt;
                             }
-                            let acc = sse_lanes(&kk[..chunk.len()], &pm[..chunk.len()], e0, de0, tau0, y, RAD_TO_DEG);
+                            let acc = sse_lanes::<SSE_LANES>(&kk[..chunk.len()], &pm[..chunk.len()], e0, de0, tau0, y, RAD_TO_DEG);
                             for l in 0..chunk.len() {
                                 if acc[l] < best.1 {
                                     best = ((chunk[l].a, chunk[l].b), acc[l]);

@@ -238,19 +238,24 @@ pub fn sse_uniform(kp: f64, kd: f64, e0: f64, de0: f64, tau0_s: f64, h: f64, y: 
     s
 }
 
-/// [`sse_uniform`] for [`LANES`] gain pairs at once (their transition matrices over the spacing
-/// precomputed in `p_dt`), each lane summed in sample order; lanes past `kp_kd.len()` give 0.
-/// Bit-identical to summing what [`sweep_lanes`] visits in order, missing samples left out.
+/// Number of gain pairs the fit's profile gives [`sse_lanes`] at once (eight independent
+/// recurrences hide the latency of each one's chain and fill the vector registers).
+pub const SSE_LANES: usize = 8;
+
+/// [`sse_uniform`] for `L` gain pairs at once (their transition matrices over the spacing
+/// precomputed in `p_dt`), each lane summed in sample order (`d_0^2` first, then each sample in
+/// turn); lanes past `kp_kd.len()` give 0. Bit-identical to summing what [`sweep_lanes`] visits
+/// in order, missing samples left out, whatever `L`.
 #[inline]
-pub fn sse_lanes(kp_kd: &[(f64, f64)], p_dt: &[[[f64; 2]; 2]], e0: f64, de0: f64, tau0_s: f64, y: &[f64], scale: f64) -> [f64; LANES] {
-    let lanes = kp_kd.len().min(LANES);
-    let mut acc = [0.0f64; LANES];
+pub fn sse_lanes<const L: usize>(kp_kd: &[(f64, f64)], p_dt: &[[[f64; 2]; 2]], e0: f64, de0: f64, tau0_s: f64, y: &[f64], scale: f64) -> [f64; L] {
+    let lanes = kp_kd.len().min(L);
+    let mut acc = [0.0f64; L];
     if y.is_empty() || lanes == 0 {
         return acc;
     }
-    let mut se = [0.0f64; LANES];
-    let mut sd = [0.0f64; LANES];
-    let mut pm = [[[0.0f64; 2]; 2]; LANES];
+    let mut se = [0.0f64; L];
+    let mut sd = [0.0f64; L];
+    let mut pm = [[[0.0f64; 2]; 2]; L];
     for l in 0..lanes {
         let (kp, kd) = kp_kd[l];
         let p0 = transition(kp, kd, tau0_s);
@@ -260,7 +265,7 @@ pub fn sse_lanes(kp_kd: &[(f64, f64)], p_dt: &[[[f64; 2]; 2]], e0: f64, de0: f64
         acc[l] += masked_sq(se[l], y[0], scale);
     }
     for &yi in &y[1..] {
-        for l in 0..LANES {
+        for l in 0..L {
             let p = &pm[l];
             let (e, de) = (se[l], sd[l]);
             se[l] = p[0][0] * e + p[0][1] * de;
