@@ -2,7 +2,8 @@
 //! `perceived` feedforward every segment's error `e = phi - phi_d` obeys
 //! `e'' + kd e' + kp e = 0` from `tp` on (`../shared/spec/model.md`). This module is the one
 //! place that evaluates it: the exact 2x2 transition matrix ([`transition`]) and the recurrence
-//! over output times ([`sweep`], and [`sweep_lanes`] for several gain pairs at once). Both the
+//! over output times ([`sweep`], and [`sweep_lanes`] for several gain pairs at once; [`sse_uniform`] and
+//! [`sse_lanes`] sum squared differences to data inside the recurrence). Both the
 //! simulator's fast path ([`super::run_fast`]) and the fit's profile use it.
 
 /// Closed-form solution of `e'' + kd e' + kp e = 0` at time `tau` from `(e0, de0)`: `(e, e')`.
@@ -238,9 +239,9 @@ pub fn sse_uniform(kp: f64, kd: f64, e0: f64, de0: f64, tau0_s: f64, h: f64, y: 
     s
 }
 
-/// Number of gain pairs the fit's profile gives [`sse_lanes`] at once (eight independent
-/// recurrences hide the latency of each one's chain and fill the vector registers).
-pub const SSE_LANES: usize = 8;
+/// Number of gain pairs the fit's profile gives [`sse_lanes`] at once (twelve independent
+/// recurrences hide the latency of each one's chain; the 6 x 6 grid is three passes).
+pub const SSE_LANES: usize = 12;
 
 /// [`sse_uniform`] for `L` gain pairs at once (their transition matrices over the spacing
 /// precomputed in `p_dt`), each lane summed in sample order (`d_0^2` first, then each sample in
