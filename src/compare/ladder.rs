@@ -30,7 +30,7 @@ pub fn has_shoulder_belt(ds: &Dataset) -> bool {
 
 /// The ladder for `plane` (two-segment torso and head chain of the defaults) and the steps left
 /// out with the reason.
-pub fn ladder(ds: &Dataset, plane: Plane) -> (Vec<Candidate>, Vec<(String, String)>) {
+pub fn ladder(ds: &Dataset, plane: Plane) -> (Vec<Candidate>, super::Skipped) {
     let mut out = Vec::new();
     let mut skipped = Vec::new();
     let base = ModelFile::default_for(plane);
@@ -55,9 +55,7 @@ pub fn ladder(ds: &Dataset, plane: Plane) -> (Vec<Candidate>, Vec<(String, Strin
     free.insert("controller.reference_weights.1".into(), json!([0.0, 1.0]));
     out.push(step("head-weight", "+ the head's reference weight w (0 holds the head in space, 1 the neck angle)", &m, &free));
     // 3. Passive joints and the seat.
-    m.passive = Some(vec![
-        PassiveJoint { joint: torso(), stiffness_nm_per_rad: 0.0, cubic_nm_per_rad3: 0.0, damping_nms_per_rad: 0.0 },
-    ]);
+    m.passive = Some(vec![PassiveJoint { joint: torso(), stiffness_nm_per_rad: 0.0, cubic_nm_per_rad3: 0.0, damping_nms_per_rad: 0.0 }]);
     free.insert("passive.torso.stiffness_nm_per_rad".into(), json!([0.0, 400.0]));
     let seat_desc = match plane {
         Plane::Sagittal => {
@@ -76,25 +74,11 @@ pub fn ladder(ds: &Dataset, plane: Plane) -> (Vec<Candidate>, Vec<(String, Strin
             "+ passive stiffness of the L4/L5 joint and the backrest (stiffness, damping; at 0.30 m up the torso, 0.10 m behind its axis)"
         }
         Plane::Lateral => {
-            m.contacts = Some(
-                [("bolster_right", 0.17, 0.0), ("bolster_left", -0.17, 180.0)]
-                    .into_iter()
-                    .map(|(name, off, toward)| Contact {
-                        name: Some(name.into()),
-                        segment: torso(),
-                        at_m: 0.25,
-                        offset_m: off,
-                        toward_deg: toward,
-                        gap_m: 0.01,
-                        stiffness_n_per_m: 0.0,
-                        damping_ns_per_m: 0.0,
-                    })
-                    .collect(),
-            );
-            free.insert("contacts.bolster_right.stiffness_n_per_m".into(), json!([0.0, 200000.0]));
-            free.insert("contacts.bolster_right.damping_ns_per_m".into(), json!([0.0, 3000.0]));
-            free.insert("contacts.bolster_left.stiffness_n_per_m".into(), json!([0.0, 200000.0]));
-            "+ passive stiffness of the L4/L5 joint and the lateral supports (right: stiffness, damping; left: stiffness; 10 mm gap, 0.25 m up the torso, 0.17 m to either side)"
+            // The lateral supports of the example model (10 mm gap, 0.25 m up the torso) fitted
+            // to no stiffness in 16 of the 21 shipped lane-change trials: they are a `--models`
+            // candidate, not a ladder step; the joint's damping is what the data use.
+            free.insert("passive.torso.damping_nms_per_rad".into(), json!([0.0, 40.0]));
+            "+ passive stiffness and damping of the L4/L5 joint"
         }
     };
     out.push(step("seat", seat_desc, &m, &free));
@@ -111,9 +95,17 @@ pub fn ladder(ds: &Dataset, plane: Plane) -> (Vec<Candidate>, Vec<(String, Strin
             retraction_m: Vec::new(),
         });
         free.insert("belt.stiffness_n_per_m".into(), json!([0.0, 100000.0]));
-        out.push(step("belt", "+ a shoulder belt from a D-ring 0.20 m behind and 0.55 m above L4/L5 to the torso at 0.38 m (stiffness; 10 mm slack)", &m, &free));
+        out.push(step(
+            "belt",
+            "+ a shoulder belt from a D-ring 0.20 m behind and 0.55 m above L4/L5 to the torso at 0.38 m (stiffness; 10 mm slack)",
+            &m,
+            &free,
+        ));
     } else {
-        skipped.push(("belt".into(), format!("the dataset's restraint is `{}`: no shoulder belt, and no trial records belt_force_kN", ds.restraint.as_deref().unwrap_or("not given"))));
+        skipped.push((
+            "belt".into(),
+            format!("the dataset's restraint is `{}`: no shoulder belt, and no trial records belt_force_kN", ds.restraint.as_deref().unwrap_or("not given")),
+        ));
     }
     // 5. Neural delay.
     m.controller.neural_delay_s = Some(0.005);
