@@ -76,9 +76,9 @@ proptest! {
                 }
             });
         }
-        for l in 0..SSE_LANES {
+        for (l, g) in got.iter().enumerate() {
             let w = want.get(l).copied().unwrap_or(0.0);
-            prop_assert_eq!(got[l].to_bits(), w.to_bits(), "lane {}: {} vs {}", l, got[l], w);
+            prop_assert_eq!(g.to_bits(), w.to_bits(), "lane {}: {} vs {}", l, g, w);
         }
     }
 }
