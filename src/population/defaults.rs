@@ -590,7 +590,13 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                     window_s,
                     file: opts.fits_dir.join(format!("{id}.json")),
                     hash: format!("{:016x}", fnv1a(&[format!("{:?}", trial.angles).as_bytes(), format!("{:?}", trial.accel_x_mps2).as_bytes()])),
-                    warm: Vec::new(),
+                    // With a richer structure the corridor fit starts from the type's own
+                    // individual fits (its search has no profile; the base fit keeps its own).
+                    warm: if opts.structure.is_some() {
+                        fits.iter().filter(|f| types.type_of(&f.record.trial_id) == Some(kind)).map(|f| f.model.clone()).collect()
+                    } else {
+                        Vec::new()
+                    },
                 };
                 let settings = FitSettings { window_s: Some(window_s), ..opts.settings.clone() };
                 let fit = fit_job(&job, &settings, &ds.name)?;
