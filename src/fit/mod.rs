@@ -35,6 +35,9 @@ use std::time::Instant;
 pub const COST_DEFINITION: &str =
     "sum over angle channels of w_c * RMSE_c / max(peak |y_c|, 1 deg), samples from onset to onset + window_s, missing samples left out";
 
+/// The name of the belt-force channel of the cost (values in kN, not deg).
+pub const BELT_CHANNEL: &str = "belt_force_kN";
+
 /// The fit's simulations give up after this many contact or belt switches (the candidate then
 /// costs the most): a wall that is touched and left more often than this within one trial is a
 /// chattering, damper-dominated contact, not a body a volunteer has.
@@ -206,9 +209,15 @@ pub fn settings_from_template(t: &ModelFile, path: &Path, s: &mut FitSettings) -
     if let Some(w) = fit.get("channel_weights") {
         let w: Vec<f64> = serde_json::from_value(w.clone())
             .map_err(|e| Error::input(Diagnostic::new(path, format!("{e}; expected one non-negative number per segment")).field("fit.channel_weights")))?;
-        if w.len() != t.segments.len() || w.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+        let n = t.segments.len();
+        let ok_len = w.len() == n || (w.len() == n + 1 && t.belt.is_some());
+        if !ok_len || w.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
             return Err(Error::input(
-                Diagnostic::new(path, format!("expected {} non-negative weights, one per segment", t.segments.len())).field("fit.channel_weights"),
+                Diagnostic::new(
+                    path,
+                    format!("expected {n} non-negative weights, one per segment (with a belt, optionally one more: the belt_force_kN channel's)"),
+                )
+                .field("fit.channel_weights"),
             ));
         }
         s.channel_weights = Some(w);
@@ -297,6 +306,21 @@ pub fn build_problem<const N: usize>(job: &Job, settings: &FitSettings) -> Resul
         let peak = value.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         let weight = settings.channel_weights.as_ref().map(|w| w[k]).unwrap_or(1.0);
         targets.push(Target { name: col, index, value_deg: value, scale_deg: peak.max(1.0), weight });
+    }
+    // The belt force as a channel, when the trial records it and the model has a belt: its
+    // RMSE in kN over max(peak, 0.1 kN), weight `fit.channel_weights[N]` (default 1).
+    if let (Some(bf), Some(_)) = (&trial.belt_force_kn, &job.template.belt) {
+        let mut index = Vec::new();
+        let mut value = Vec::new();
+        for (j, i) in range.clone().enumerate() {
+            if let Some(v) = bf[i] {
+                index.push(j);
+                value.push(v);
+            }
+        }
+        let peak = value.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let weight = settings.channel_weights.as_ref().and_then(|w| w.get(job.template.segments.len()).copied()).unwrap_or(1.0);
+        targets.push(Target { name: BELT_CHANNEL.into(), index, value_deg: value, scale_deg: peak.max(0.1), weight });
     }
     let seg_names: Vec<String> = job.template.segments.iter().map(|s| s.name.clone()).collect();
     let layout = ParamLayout::with_free(&seg_names, &settings.free);

@@ -140,7 +140,8 @@ pub struct TrialProblem<const N: usize> {
     pub onset_s: f64,
     /// Sample times of the window (absolute, s).
     pub out_times: Vec<f64>,
-    /// One target per segment, in segment order.
+    /// One target per segment, in segment order, then the belt force (kN) when the trial records
+    /// it and the model has a belt.
     pub targets: Vec<Target>,
     /// Search space of the parameters.
     pub space: ParamSpace,
@@ -249,11 +250,19 @@ impl<const N: usize> TrialProblem<N> {
         };
         let sch = Schedule::<N>::new(&gains, self.onset_s, tr, prepared.feedforward);
         let mut out = vec![SVector::<f64, N>::zeros(); self.out_times.len()];
-        prepared.run(&sch, &self.pulse, &self.out_times, &self.opts, &mut out);
-        let mut residuals = Vec::with_capacity(N);
-        let mut simulated = Vec::with_capacity(N);
+        let belt = self.targets.len() > N;
+        let mut tension = vec![0.0; if belt { self.out_times.len() } else { 0 }];
+        if belt {
+            prepared.run_with_belt(&sch, &self.pulse, &self.out_times, &self.opts, &mut out, Some(&mut tension));
+        } else {
+            prepared.run(&sch, &self.pulse, &self.out_times, &self.opts, &mut out);
+        }
+        let mut residuals = Vec::with_capacity(self.targets.len());
+        let mut simulated = Vec::with_capacity(self.targets.len());
         for (k, tg) in self.targets.iter().enumerate() {
-            let sim: Vec<f64> = out.iter().map(|p| (p[k] - prepared.phi0[k]).to_degrees()).collect();
+            // Segment channels in deg; the belt channel (after them) in kN.
+            let sim: Vec<f64> =
+                if k < N { out.iter().map(|p| (p[k] - prepared.phi0[k]).to_degrees()).collect() } else { tension.iter().map(|t| t / 1000.0).collect() };
             residuals.push(tg.index.iter().zip(&tg.value_deg).map(|(&i, &y)| sim[i] - y).collect());
             simulated.push(sim);
         }
