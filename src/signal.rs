@@ -76,6 +76,26 @@ impl Pulse {
         interp_clamped(&self.time_s, &self.a_h_mps2, t)
     }
 
+    /// The input on the interval `[t, b]` between two integration knots, as `(a0, slope)` with
+    /// `a_h(x) = a0 + slope (x - t)`: the pulse segment holding the interval's midpoint (knots
+    /// and sample times may differ by rounding), held outside the samples. `cursor` is the index
+    /// of that segment's first sample, advanced monotonically between calls.
+    #[inline]
+    pub fn segment_on(&self, t: f64, b: f64, cursor: &mut usize) -> (f64, f64) {
+        let (ts, av) = (&self.time_s, &self.a_h_mps2);
+        let mid = 0.5 * (t + b);
+        while *cursor + 1 < ts.len() && ts[*cursor + 1] <= mid {
+            *cursor += 1;
+        }
+        if mid < ts[0] || *cursor + 1 >= ts.len() {
+            (self.at(t), 0.0)
+        } else {
+            let c = *cursor;
+            let sl = (av[c + 1] - av[c]) / (ts[c + 1] - ts[c]);
+            (av[c] + sl * (t - ts[c]), sl)
+        }
+    }
+
     /// The first sample time, where every simulation starts, s.
     pub fn t_start(&self) -> f64 {
         self.time_s[0]

@@ -316,8 +316,6 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
     };
     record(&mut oi, t_start, &y, &mut out_t);
 
-    let ts = &pulse.time_s;
-    let av = &pulse.a_h_mps2;
     let mut cursor = 0usize;
     let mut switches = 0u32;
     loop {
@@ -333,16 +331,7 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
         }
         let b_is_switch = (b - sch.tp_s).abs() <= 1e-12;
         // Input linear on [t, b].
-        let mid = 0.5 * (t + b);
-        while cursor + 1 < ts.len() && ts[cursor + 1] <= mid {
-            cursor += 1;
-        }
-        let (a0, slope) = if mid < ts[0] || cursor + 1 >= ts.len() {
-            (pulse.at(t), 0.0)
-        } else {
-            let sl = (av[cursor + 1] - av[cursor]) / (ts[cursor + 1] - ts[cursor]);
-            (av[cursor] + sl * (t - ts[cursor]), sl)
-        };
+        let (a0, slope) = pulse.segment_on(t, b, &mut cursor);
         let t_int = t;
         let ah = |x: f64| a0 + slope * (x - t_int);
 

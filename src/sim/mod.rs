@@ -149,8 +149,6 @@ fn integrate<const N: usize, F>(
 where
     F: FnMut(f64, f64, &SVector<f64, N>, &SVector<f64, N>) -> SVector<f64, N>,
 {
-    let ts = &pulse.time_s;
-    let av = &pulse.a_h_mps2;
     let mut cursor = 0usize; // ts[cursor] <= start of the current interval (or cursor == 0)
     let mut phi = phi0;
     let mut w = w0;
@@ -166,16 +164,7 @@ where
     for &b in knots {
         // The input is linear on [t, b]: a_h(x) = a0 + slope (x - t). The pulse segment is the one
         // holding the interval's midpoint (knots and sample times may differ by rounding).
-        let mid = 0.5 * (t + b);
-        while cursor + 1 < ts.len() && ts[cursor + 1] <= mid {
-            cursor += 1;
-        }
-        let (a0, slope) = if mid < ts[0] || cursor + 1 >= ts.len() {
-            (pulse.at(t), 0.0)
-        } else {
-            let sl = (av[cursor + 1] - av[cursor]) / (ts[cursor + 1] - ts[cursor]);
-            (av[cursor] + sl * (t - ts[cursor]), sl)
-        };
+        let (a0, slope) = pulse.segment_on(t, b, &mut cursor);
         let t_int = t;
         let ah = |x: f64| a0 + slope * (x - t_int);
         let dt = b - t;

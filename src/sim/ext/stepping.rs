@@ -146,7 +146,6 @@ impl<const N: usize> ExtStepper<N> {
         let (mut y, mut modes, mut at_rest, mut rest_checked_until, mut t) = (cp.y, cp.modes, cp.at_rest, cp.rest_checked_until, cp.t);
         let dyn_knots = &mut cp.dyn_knots;
         let ts = &pulse.time_s;
-        let av = &pulse.a_h_mps2;
         let mut cursor = ts.partition_point(|&x| x <= t).saturating_sub(1);
         loop {
             let bs = knots.next_after(t);
@@ -162,16 +161,7 @@ impl<const N: usize> ExtStepper<N> {
                 break;
             }
             let b_is_switch = (b - sch.tp_s).abs() <= 1e-12;
-            let mid = 0.5 * (t + b);
-            while cursor + 1 < ts.len() && ts[cursor + 1] <= mid {
-                cursor += 1;
-            }
-            let (a0, slope) = if mid < ts[0] || cursor + 1 >= ts.len() {
-                (pulse.at(t), 0.0)
-            } else {
-                let sl = (av[cursor + 1] - av[cursor]) / (ts[cursor + 1] - ts[cursor]);
-                (av[cursor] + sl * (t - ts[cursor]), sl)
-            };
+            let (a0, slope) = pulse.segment_on(t, b, &mut cursor);
             let t_int = t;
             let ah = |x: f64| a0 + slope * (x - t_int);
             if at_rest {
