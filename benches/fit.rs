@@ -1,5 +1,6 @@
-//! Fit throughput: one trial of the shipped mismatched braking series (the profiled PSO +
-//! Nelder-Mead fit with its identifiability analysis), and the whole 22-trial dataset on one
+//! Fit throughput: one trial of the shipped mismatched braking series (the profiled fit: swarms,
+//! Nelder-Mead on the profile, Levenberg-Marquardt on the full cost, with its identifiability
+//! analysis), and the whole 22-trial dataset on one
 //! thread and on all threads; and one evaluation of the profiled cost (what the search spends
 //! nearly all its time in). Run: `cargo bench --bench fit`.
 

@@ -44,10 +44,10 @@ pub struct Args {
     /// Global search: iterations of the swarm
     #[arg(long)]
     pub iterations: Option<u64>,
-    /// Local polish: number of distinct Nelder-Mead starts
+    /// Local polish: number of distinct starts taken from the swarm (distinct in Tr where the cost is profiled)
     #[arg(long)]
     pub polish_starts: Option<usize>,
-    /// Local polish: Nelder-Mead iterations per run
+    /// Local polish: iterations (profiled: Nelder-Mead runs half, then a quarter; otherwise each Levenberg-Marquardt evaluates 2/5 as many Jacobians)
     #[arg(long)]
     pub polish_iterations: Option<u64>,
     /// Scale the template to each trial's subject (mass_kg, height_cm in dataset.json) before fitting

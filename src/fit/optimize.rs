@@ -1,17 +1,18 @@
 //! The optimiser: argmin's particle swarm (global phase, seeded, its cost evaluations spread
-//! over rayon's pool), then argmin's Nelder-Mead (local polish, bounded by clamping plus a
-//! quadratic penalty), each polish restarted once from its own result with a fresh simplex.
+//! over rayon's pool), then local polish.
 //!
 //! Where the profile applies ([`TrialProblem::has_profile`]: perfect internal model,
 //! `perceived` feedforward), the swarm searches the profiled cost over the outer coordinates
-//! (low gains, Tr) in a box 15 % wider than the unit cube, clamped onto it; a scan of Tr at five
-//! points and two corner starts (every `kp_low` at its lower and at its upper bound) join the
-//! starts that are distinct in Tr; the polished best two are polished once more jointly in all
-//! parameters on the full cost ([`optimize`]). Otherwise the swarm works on the full cost over
-//! the unit cube and its best distinct particles, with any warm starts, are polished by the
-//! bounded Levenberg-Marquardt of [`super::lm`] ([`optimize_local`]).
+//! (low gains, Tr) in a box 15 % wider than the unit cube, clamped onto it, and a second, smaller
+//! swarm the other half of Tr's range; a scan of Tr at five points, the starts distinct in Tr,
+//! the other half's best and corner starts (`kp_low` at its bounds, all together and each alone)
+//! are polished by Nelder-Mead on the profile, and every distinct result is finished jointly in
+//! all parameters on the full cost by the bounded Levenberg-Marquardt of [`super::lm`]
+//! ([`optimize`]). Otherwise the swarm works on the full cost over the unit cube and its best
+//! distinct particles, with any warm starts, are polished by the same Levenberg-Marquardt
+//! ([`optimize_local`]).
 
-use super::problem::TrialProblem;
+use super::problem::{TrialProblem, FINE_GRID_DESCRIPTION, INNER_GRID_DESCRIPTION};
 use argmin::core::{CostFunction, Error as ArgminError, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 use argmin::solver::particleswarm::ParticleSwarm;
@@ -27,12 +28,12 @@ pub struct OptimizerSettings {
     pub particles: usize,
     /// Particle swarm: iterations.
     pub iterations: u64,
-    /// Nelder-Mead: number of distinct starting points taken from the swarm's candidates (on the
-    /// profiled cost: distinct in Tr, and two corner starts are added).
+    /// Local polish: number of distinct starting points taken from the swarm's candidates (on
+    /// the profiled cost: distinct in Tr; the other half's best and the corner starts are added).
     pub polish_starts: usize,
-    /// Nelder-Mead: iterations per run. Full cost: each start runs this many, then restarts with
-    /// as many. Profiled cost: half of them, then a restart with a quarter, and this many in the
-    /// final joint polish.
+    /// Local polish: on the profiled cost, Nelder-Mead runs half this many iterations, then a
+    /// restart a quarter; without the profile, each Levenberg-Marquardt polish evaluates at most
+    /// 2/5 of this many Jacobians (at least 5).
     pub polish_iterations: u64,
     /// Nelder-Mead: initial simplex edge in the unit cube.
     pub simplex_step: f64,
@@ -40,7 +41,7 @@ pub struct OptimizerSettings {
 
 impl Default for OptimizerSettings {
     fn default() -> Self {
-        OptimizerSettings { particles: 64, iterations: 35, polish_starts: 2, polish_iterations: 600, simplex_step: 0.08 }
+        OptimizerSettings { particles: 64, iterations: 35, polish_starts: 2, polish_iterations: 100, simplex_step: 0.08 }
     }
 }
 
@@ -56,7 +57,7 @@ impl<const N: usize> CostFunction for ClampedProfileCost<'_, N> {
     type Output = f64;
     fn cost(&self, p: &Vec<f64>) -> Result<f64, ArgminError> {
         let c: Vec<f64> = p.iter().map(|x| x.clamp(0.0, 1.0)).collect();
-        Ok(self.0.profile(&c).0)
+        Ok(self.0.profile_coarse(&c).0)
     }
 }
 
@@ -91,10 +92,6 @@ pub struct Optimum {
     pub cost: f64,
 }
 
-fn nelder_mead<const N: usize>(problem: &TrialProblem<N>, start: &[f64], step: f64, iters: u64) -> Result<Optimum, ArgminError> {
-    nelder_mead_on(UnitCost(problem), start, step, iters, |u| problem.cost_unit(u))
-}
-
 fn nelder_mead_on<C>(cost: C, start: &[f64], step: f64, iters: u64, final_cost: impl Fn(&[f64]) -> f64) -> Result<Optimum, ArgminError>
 where
     C: CostFunction<Param = Vec<f64>, Output = f64> + Sync,
@@ -125,18 +122,38 @@ pub fn optimize<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerS
     }
     let lay = problem.space.layout.profile();
     let d = lay.outer_dim();
-    let rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
-    let pso = ParticleSwarm::new((vec![-SWARM_MARGIN; d], vec![1.0 + SWARM_MARGIN; d]), settings.particles).with_rng_generator(rng);
-    let res = Executor::new(ClampedProfileCost(problem), pso).configure(|s| s.max_iters(settings.iterations)).run()?;
-    let mut cands = swarm_candidates(res.state());
-    // A swarm collapses onto one reaction time; a scan of Tr (the swarm's best low gains with Tr
-    // at five points of its range, bounds included) keeps other basins of Tr among the starts.
-    if let Some(best) = cands.iter().min_by(|a, b| a.0.total_cmp(&b.0)).map(|c| c.1.clone()) {
+    let tri = lay.reaction_time_outer;
+    let swarm = |lo: Vec<f64>, hi: Vec<f64>, particles: usize, iterations: u64, seed: u64| -> Result<Vec<(f64, Vec<f64>)>, ArgminError> {
+        let rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
+        let pso = ParticleSwarm::new((lo, hi), particles).with_rng_generator(rng);
+        let res = Executor::new(ClampedProfileCost(problem), pso).configure(|s| s.max_iters(iterations)).run()?;
+        Ok(swarm_candidates(res.state()))
+    };
+    let best_of = |c: &[(f64, Vec<f64>)]| c.iter().min_by(|a, b| a.0.total_cmp(&b.0)).cloned();
+    let mut cands = swarm(vec![-SWARM_MARGIN; d], vec![1.0 + SWARM_MARGIN; d], settings.particles, settings.iterations, seed)?;
+    // A swarm collapses onto one basin of Tr. A second, smaller swarm searches the half of Tr's
+    // range the first one's best is not in (the shipped lane change has a basin at Tr's upper
+    // bound and one near 0.09 s, and either may be the better); its best is a start of its own.
+    let mut other_half = None;
+    if let Some((_, b)) = best_of(&cands) {
+        let (mut lo, mut hi) = (vec![-SWARM_MARGIN; d], vec![1.0 + SWARM_MARGIN; d]);
+        if b[tri] < 0.5 {
+            lo[tri] = 0.5;
+        } else {
+            hi[tri] = 0.5;
+        }
+        let c = swarm(lo, hi, (settings.particles * 3 / 8).max(4), (settings.iterations * 4 / 7).max(1), seed ^ 0x9e37_79b9_7f4a_7c15)?;
+        other_half = best_of(&c).map(|(_, p)| p.iter().map(|x| x.clamp(0.0, 1.0)).collect::<Vec<f64>>());
+        cands.extend(c);
+    }
+    // A scan of Tr (the best low gains with Tr at five points of its range, bounds included)
+    // keeps further basins of Tr among the candidates.
+    if let Some((_, best)) = best_of(&cands) {
         let scan: Vec<Vec<f64>> = [0.0, 0.25, 0.5, 0.75, 1.0]
             .iter()
             .map(|&tr| {
                 let mut p: Vec<f64> = best.iter().map(|x| x.clamp(0.0, 1.0)).collect();
-                p[lay.reaction_time_outer] = tr;
+                p[tri] = tr;
                 p
             })
             .collect();
@@ -144,11 +161,17 @@ pub fn optimize<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerS
         cands.extend(costs.into_iter().zip(scan));
     }
     // The cost is multimodal mainly in Tr (the low gains lie in flat valleys): the starts are the
-    // best particle and the best ones whose Tr differs from every chosen start's.
+    // best candidate and the best ones whose Tr differs from every chosen start's, and the other
+    // half's best.
     let mut starts = distinct_in(cands, settings.polish_starts, |p| vec![p[p.len() - 1]], 0.12);
+    if let Some(p) = other_half {
+        if starts.iter().all(|q| dist(q, &p) > 0.0) {
+            starts.push(p);
+        }
+    }
     // Fits often sit on a bound of the weakly determined low gains (the thesis' tables show it
     // again and again): also start from the best point with every proportional low gain at its
-    // lower and at its upper bound.
+    // lower and at its upper bound, and (several segments) with each one alone there.
     if let Some(b) = starts.first().cloned() {
         for corner in [0.0, 1.0] {
             let mut c = b.clone();
@@ -157,12 +180,26 @@ pub fn optimize<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerS
             }
             starts.push(c);
         }
+        if lay.kp_low_outer.len() > 1 {
+            for corner in [0.0, 1.0] {
+                for &i in &lay.kp_low_outer {
+                    let mut c = b.clone();
+                    c[i] = corner;
+                    starts.push(c);
+                }
+            }
+        }
     }
-    // Polish every start on the profile and restart each once, then polish the two best jointly in all
-    // parameters.
-    // The starts are independent: polished in parallel (results in start order, so the outcome
-    // does not depend on the thread count).
-    let mut polished: Vec<Optimum> = starts
+    let mut unique: Vec<Vec<f64>> = Vec::with_capacity(starts.len());
+    for s in starts {
+        if unique.iter().all(|q| dist(q, &s) > 0.0) {
+            unique.push(s);
+        }
+    }
+    // Polish every start on the (exact) profile with Nelder-Mead, restarted once; the starts are
+    // independent: polished in parallel (results in start order, so the outcome does not depend
+    // on the thread count).
+    let mut polished: Vec<Optimum> = unique
         .par_iter()
         .map(|s| -> Result<Optimum, ArgminError> {
             let a = nelder_mead_on(ProfileCost(problem), s, settings.simplex_step, settings.polish_iterations / 2, |u| problem.profile(u).0)?;
@@ -172,16 +209,30 @@ pub fn optimize<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerS
         })
         .collect::<Result<_, _>>()?;
     polished.sort_by(|a, b| a.cost.total_cmp(&b.cost));
-    let finals: Vec<Optimum> = polished
+    // Starts that the polish took to the same point (within 1e-3 in the unit cube) are finished once.
+    let mut distinct: Vec<Optimum> = Vec::with_capacity(polished.len());
+    for o in polished {
+        if distinct.iter().all(|k| dist(&k.unit, &o.unit) > DISTINCT_OPTIMA) {
+            distinct.push(o);
+        }
+    }
+    // Finish each (high gains from the fine inner grid) jointly in all parameters on the full cost
+    // with the bounded, re-weighted Levenberg-Marquardt (it converges in the flat valleys of the low gains and onto bounds,
+    // where Nelder-Mead stalls); the best is the fit.
+    let lm = super::lm::LmSettings { max_iters: FINAL_LM_ITERS, fd_step: FINAL_LM_FD_STEP, rel_tol: FINAL_LM_REL_TOL };
+    let finals: Vec<Optimum> = distinct
         .par_iter()
-        .take(2)
-        .map(|a| -> Result<Optimum, ArgminError> {
-            let full = problem.profile(&a.unit).1;
+        .map(|a| {
+            let full = problem.profile_fine(&a.unit).1;
             let full_cost = problem.cost_unit(&full);
-            let b = nelder_mead(problem, &full, settings.simplex_step * 0.25, settings.polish_iterations)?;
-            Ok(if b.cost <= full_cost { b } else { Optimum { cost: full_cost, unit: full } })
+            let b = super::lm::polish(problem, &full, &lm);
+            if b.cost <= full_cost {
+                b
+            } else {
+                Optimum { cost: full_cost, unit: full }
+            }
         })
-        .collect::<Result<_, _>>()?;
+        .collect();
     let mut best: Option<Optimum> = None;
     for o in finals {
         if best.as_ref().is_none_or(|x| o.cost < x.cost) {
@@ -191,21 +242,53 @@ pub fn optimize<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerS
     Ok(best.expect("at least one start"))
 }
 
+/// Jacobians of each Levenberg-Marquardt polish of [`optimize_local`]: `polish_iterations` x 2/5,
+/// at least 5 (40 at the default).
+fn local_lm_iters(s: &OptimizerSettings) -> usize {
+    (s.polish_iterations * 2 / 5).max(5) as usize
+}
+
+/// Euclidean distance of two points.
+fn dist(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+}
+
+/// Polished optima closer than this (unit cube, outer coordinates) are one.
+const DISTINCT_OPTIMA: f64 = 1e-3;
+/// The final Levenberg-Marquardt of the profiled search: Jacobians at most.
+const FINAL_LM_ITERS: usize = 40;
+/// Its forward-difference step in the unit cube (the fast path is smooth in every parameter).
+const FINAL_LM_FD_STEP: f64 = 1e-7;
+/// Its stopping rule: two accepted steps in a row lowering the cost by less than this fraction.
+const FINAL_LM_REL_TOL: f64 = 1e-13;
+
 /// What [`optimize`] does with `s`, in words (written into every fit file).
 pub fn describe(s: &OptimizerSettings, profiled: bool) -> String {
     if profiled {
         format!(
-            "profiled cost: for given low gains and Tr the motion up to tp is integrated once and each segment's high gains are found by its own 2-D search (6x6 grid, then Nelder-Mead) on closed-form responses; \
-             argmin ParticleSwarm ({} particles, {} iterations, seeded Xoshiro256++) over the outer coordinates (low gains in log space, Tr) in a box {:.0} % wider than the bounds, clamped onto them; \
-             a scan of Tr at five points with the swarm's best low gains; argmin NelderMead on the profile ({} + {} iterations, restarted once) from the {} best candidates with distinct Tr and from two corner starts (every kp_low at its lower, and at its upper bound), in parallel; \
-             a final NelderMead ({} iterations) on the full cost in all parameters from the two best; bounded by clamping plus a quadratic penalty",
+            "profiled cost: for given low gains and Tr the motion up to tp is integrated once and each segment's high gains are found by its own 2-D search on closed-form responses \
+             (a {}x{} grid, Kp evenly spaced in its square root and Kd in its log, bounds included; then a bounded quasi-Newton search from the grid's {} lowest local minima); \
+             argmin ParticleSwarm ({} particles, {} iterations, seeded Xoshiro256++) over the outer coordinates (low gains in log space, Tr) in a box {:.0} % wider than the bounds, clamped onto them, \
+             and a second swarm ({} particles, {} iterations) over the half of Tr's range the first one's best is not in (both with a one-start inner search); \
+             a scan of Tr at five points with the best low gains; argmin NelderMead on the profile ({} + {} iterations, restarted once) from the {} best candidates with distinct Tr, the second swarm's best, \
+             and corner starts (every kp_low at its lower and at its upper bound, together and each alone), in parallel; \
+             every distinct result, its high gains from a finer inner grid ({}x{}, {} starts), finished jointly in all parameters on the full cost by a bounded, re-weighted Levenberg-Marquardt (at most {} Jacobians, forward differences of {:e} in the unit cube); the best is kept",
+            INNER_GRID_DESCRIPTION.0,
+            INNER_GRID_DESCRIPTION.1,
+            INNER_GRID_DESCRIPTION.2,
             s.particles,
             s.iterations,
             100.0 * SWARM_MARGIN,
+            (s.particles * 3 / 8).max(4),
+            (s.iterations * 4 / 7).max(1),
             s.polish_iterations / 2,
             s.polish_iterations / 4,
             s.polish_starts,
-            s.polish_iterations
+            FINE_GRID_DESCRIPTION.0,
+            FINE_GRID_DESCRIPTION.1,
+            FINE_GRID_DESCRIPTION.2,
+            FINAL_LM_ITERS,
+            FINAL_LM_FD_STEP
         )
     } else {
         format!(
@@ -213,7 +296,7 @@ pub fn describe(s: &OptimizerSettings, profiled: bool) -> String {
             s.particles,
             s.iterations,
             s.polish_starts,
-            (s.polish_iterations / 15).max(5)
+            local_lm_iters(s)
         )
     }
 }
@@ -294,7 +377,7 @@ pub fn optimize_local<const N: usize>(problem: &TrialProblem<N>, settings: &Opti
     if starts.is_empty() {
         starts.push(vec![0.5; d]);
     }
-    let lm = super::lm::LmSettings { max_iters: (settings.polish_iterations / 15).max(5) as usize, ..Default::default() };
+    let lm = super::lm::LmSettings { max_iters: local_lm_iters(settings), ..Default::default() };
     let outs: Vec<Optimum> = starts.par_iter().map(|s| super::lm::polish(problem, s, &lm)).collect();
     let mut best: Option<Optimum> = None;
     for o in outs {

@@ -6,7 +6,7 @@ pub use super::layout::ParamKind;
 use super::layout::{ParamLayout, Slot};
 use crate::control::Schedule;
 use crate::signal::Pulse;
-use crate::sim::closed_form::{sse_lanes, sse_uniform, sweep, transition, SSE_LANES};
+use crate::sim::closed_form::{gn_sums, sse_lanes, sweep, transition, GnSums, SSE_LANES};
 use crate::sim::{Prepared, SimOptions};
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
@@ -153,9 +153,11 @@ pub struct TrialProblem<const N: usize> {
     pub uniform_dt_s: Option<f64>,
     /// Per target, the measured values at every output time, NaN where missing.
     pub dense_deg: Vec<Vec<f64>>,
-    /// The inner grid of the profile with its transition matrices over the uniform spacing
-    /// (the same for every segment: all segments share the gain bounds).
-    pub grid: Option<Vec<GridPoint>>,
+    /// The inner grid of the profile (the same for every segment: all segments share the gain
+    /// bounds).
+    pub grid: InnerGrid,
+    /// The finer inner grid of [`TrialProblem::profile_fine`].
+    pub grid_fine: InnerGrid,
     /// The template as JSON, into which free parameters are written (`None` without them).
     pub template_json: Option<serde_json::Value>,
 }
@@ -171,8 +173,92 @@ pub struct GridPoint {
     pub kp: f64,
     /// Kd of the grid point, 1/s.
     pub kd: f64,
-    /// Exact transition matrix of `e'' + kd e' + kp e = 0` over the uniform output spacing.
+    /// Exact transition matrix of `e'' + kd e' + kp e = 0` over the uniform output spacing
+    /// (the identity without one).
     pub p_dt: [[f64; 2]; 2],
+}
+
+/// The grid of the profile's inner search: `kp_lines` Kp values (evenly spaced in
+/// `sqrt(kp) + GRID_LOG_WEIGHT ln(kp)`, bounds included: in the frequency where it is high, since
+/// the squared error ripples in the frequency when the damping is light; in its log where it is
+/// low, a basin of its own for slow motions), each with `kd_points` Kd values evenly spaced in
+/// log Kd, bounds included; point `ia * kd_points + ib`. With the transition matrices over the
+/// uniform output spacing when there is one.
+#[derive(Debug, Clone)]
+pub struct InnerGrid {
+    /// Number of Kp values.
+    pub kp_lines: usize,
+    /// Number of Kd values per Kp value.
+    pub kd_points: usize,
+    /// The points.
+    pub points: Vec<GridPoint>,
+}
+
+impl InnerGrid {
+    fn new(space: &ParamSpace, uniform_dt_s: Option<f64>, kp_lines: usize, kd_points: usize) -> InnerGrid {
+        // Kp and Kd bounds are shared by all segments: the grid in segment 0's coordinates.
+        let (ikp, ikd) = space.layout.profile().inner[0];
+        let kp_range = [space.value(ikp, 0.0), space.value(ikp, 1.0)];
+        let x = |kp: f64| kp.sqrt() + GRID_LOG_WEIGHT * kp.ln();
+        let mut points = Vec::with_capacity(kp_lines * kd_points);
+        for ia in 0..kp_lines {
+            let f = ia as f64 / (kp_lines - 1) as f64;
+            let target = x(kp_range[0]) + f * (x(kp_range[1]) - x(kp_range[0]));
+            let (mut lo, mut hi) = (kp_range[0], kp_range[1]);
+            for _ in 0..80 {
+                let mid = (lo * hi).sqrt();
+                if x(mid) < target {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let kp = if ia == 0 {
+                kp_range[0]
+            } else if ia + 1 == kp_lines {
+                kp_range[1]
+            } else {
+                (lo * hi).sqrt()
+            };
+            let a = space.unit(ikp, kp).clamp(0.0, 1.0);
+            let kp = space.value(ikp, a);
+            for ib in 0..kd_points {
+                let b = ib as f64 / (kd_points - 1) as f64;
+                let kd = space.value(ikd, b);
+                let p_dt = uniform_dt_s.map(|h| transition(kp, kd, h)).unwrap_or([[1.0, 0.0], [0.0, 1.0]]);
+                points.push(GridPoint { a, b, kp, kd, p_dt });
+            }
+        }
+        InnerGrid { kp_lines, kd_points, points }
+    }
+
+    /// The `k` lowest local minima of `vals` over the grid (a point is a minimum when none of its
+    /// up to eight neighbours is lower; ties to the lower index), lowest first; at least the
+    /// grid's lowest point.
+    fn minima(&self, vals: &[f64], k: usize) -> Vec<usize> {
+        let (na, nb) = (self.kp_lines as isize, self.kd_points as isize);
+        let mut mins: Vec<usize> = (0..vals.len())
+            .filter(|&i| {
+                let (ia, ib) = (i as isize / nb, i as isize % nb);
+                (-1..=1).all(|da: isize| {
+                    (-1..=1).all(|db: isize| {
+                        let (x, y) = (ia + da, ib + db);
+                        (da == 0 && db == 0) || x < 0 || y < 0 || x >= na || y >= nb || {
+                            let j = (x * nb + y) as usize;
+                            vals[j] > vals[i] || (vals[j] == vals[i] && j > i)
+                        }
+                    })
+                })
+            })
+            .collect();
+        if mins.is_empty() {
+            let lowest = (0..vals.len()).min_by(|&a, &b| vals[a].total_cmp(&vals[b])).unwrap_or(0);
+            mins.push(lowest);
+        }
+        mins.sort_by(|&a, &b| vals[a].total_cmp(&vals[b]).then(a.cmp(&b)));
+        mins.truncate(k.max(1));
+        mins
+    }
 }
 
 /// What one simulation gives the cost: per channel the residuals (sim - measured, deg).
@@ -202,21 +288,8 @@ impl<const N: usize> TrialProblem<N> {
         } else {
             None
         };
-        let grid = uniform_dt_s.map(|h| {
-            let mut g = Vec::with_capacity(INNER_GRID * INNER_GRID);
-            for ia in 0..INNER_GRID {
-                for ib in 0..INNER_GRID {
-                    let a = (ia as f64 + 0.5) / INNER_GRID as f64;
-                    let b = (ib as f64 + 0.5) / INNER_GRID as f64;
-                    // Kp and Kd bounds are shared by all segments: use segment 0's coordinates.
-                    let (ikp, ikd) = space.layout.profile().inner[0];
-                    let kp = space.value(ikp, a);
-                    let kd = space.value(ikd, b);
-                    g.push(GridPoint { a, b, kp, kd, p_dt: transition(kp, kd, h) });
-                }
-            }
-            g
-        });
+        let grid = InnerGrid::new(&space, uniform_dt_s, INNER_GRID_KP, INNER_GRID_KD);
+        let grid_fine = InnerGrid::new(&space, uniform_dt_s, FINE_GRID_KP, FINE_GRID_KD);
         TrialProblem {
             prepared,
             pulse,
@@ -229,6 +302,7 @@ impl<const N: usize> TrialProblem<N> {
             uniform_dt_s,
             dense_deg,
             grid,
+            grid_fine,
             template_json: None,
         }
     }
@@ -321,72 +395,100 @@ impl<const N: usize> TrialProblem<N> {
 
 const RAD_TO_DEG: f64 = 180.0 / std::f64::consts::PI;
 
-/// Grid points per axis of the inner (high-gain) search.
-const INNER_GRID: usize = 6;
-/// Nelder-Mead evaluations of the inner search after the grid.
-const INNER_NM_EVALS: usize = 45;
+/// Kp lines of the inner (high-gain) search's grid, bounds included.
+const INNER_GRID_KP: usize = 12;
+/// Weight of `ln(kp)` in the coordinate in which the inner grid's Kp lines are evenly spaced.
+const GRID_LOG_WEIGHT: f64 = 2.0;
+/// Kd points per Kp line of the inner grid (evenly spaced in log Kd), bounds included.
+const INNER_GRID_KD: usize = 6;
+/// Kp values of the fine inner grid ([`TrialProblem::profile_fine`]).
+const FINE_GRID_KP: usize = 30;
+/// Kd values per Kp value of the fine inner grid.
+const FINE_GRID_KD: usize = 12;
+/// Local minima of the fine grid from which its inner search starts.
+const FINE_STARTS: usize = 4;
+/// Points of the largest inner grid.
+const MAX_GRID_LEN: usize = FINE_GRID_KP * FINE_GRID_KD;
+/// Local minima of the inner grid from which the inner search starts.
+const INNER_STARTS: usize = 2;
+/// The inner search in words: Kp lines, Kd points per line, starts (for the fit file).
+pub const INNER_GRID_DESCRIPTION: (usize, usize, usize) = (INNER_GRID_KP, INNER_GRID_KD, INNER_STARTS);
+/// The fine inner grid in words: Kp values, Kd values per Kp value, starts (for the fit file).
+pub const FINE_GRID_DESCRIPTION: (usize, usize, usize) = (FINE_GRID_KP, FINE_GRID_KD, FINE_STARTS);
+/// The inner search stops when a step lowers the squared error by less than this fraction.
+const INNER_TOL: f64 = 1e-9;
+/// The same for [`TrialProblem::profile_coarse`].
+const INNER_TOL_COARSE: f64 = 1e-6;
+/// Forward-difference step of the inner search's sensitivities, in unit coordinates.
+const INNER_FD_STEP: f64 = 1e-7;
+/// Levenberg-Marquardt iterations of the inner search, at most.
+const INNER_LM_ITERS: usize = 30;
 
-/// A small bounded Nelder-Mead in two dimensions (points clamped to the unit square), for the
-/// inner problem of the profile: cheap enough to run inside every outer evaluation.
-fn nm2(f: &mut impl FnMut(f64, f64) -> f64, start: (f64, f64), step: f64, max_evals: usize) -> ((f64, f64), f64) {
-    let c = |x: f64| x.clamp(0.0, 1.0);
-    let mut pts = [
-        (c(start.0), c(start.1)),
-        (c(if start.0 + step <= 1.0 { start.0 + step } else { start.0 - step }), c(start.1)),
-        (c(start.0), c(if start.1 + step <= 1.0 { start.1 + step } else { start.1 - step })),
-    ];
-    let mut val = [f(pts[0].0, pts[0].1), f(pts[1].0, pts[1].1), f(pts[2].0, pts[2].1)];
-    let mut evals = 3;
-    while evals < max_evals {
-        // order
-        let mut idx = [0, 1, 2];
-        idx.sort_by(|&a, &b| val[a].total_cmp(&val[b]));
-        pts = [pts[idx[0]], pts[idx[1]], pts[idx[2]]];
-        val = [val[idx[0]], val[idx[1]], val[idx[2]]];
-        if (val[2] - val[0]).abs() <= 1e-14 * val[0].abs().max(1e-300) {
+/// A bounded quasi-Newton search in two dimensions (the unit square) for the inner problem of the
+/// profile: `sums(a, b)` gives the squared error, its gradient `J^T r` and the Gauss-Newton matrix
+/// `J^T J` at a point. The curvature starts from `J^T J` at the start and is corrected by BFGS
+/// updates from the gradients along the accepted steps (with large residuals, as here where the
+/// body differs from the model, `J^T J` alone underestimates it and the steps zigzag), damped
+/// Levenberg-Marquardt fashion. A coordinate on a bound whose gradient points outwards is held
+/// there (active set); a step is taken only when the squared error falls; stops when it falls by
+/// less than `tol` (relative), the step vanishes or the damping grows past 1e8. Returns the point
+/// and its squared error.
+fn lm2(sums: &mut impl FnMut(f64, f64) -> GnSums, start: (f64, f64), tol: f64) -> ((f64, f64), f64) {
+    let mut x = (start.0.clamp(0.0, 1.0), start.1.clamp(0.0, 1.0));
+    let mut s = sums(x.0, x.1);
+    let mut hm = s.jtj;
+    let mut lam = 1e-3;
+    for _ in 0..INNER_LM_ITERS {
+        let g = s.jtr;
+        let hold0 = (x.0 <= 0.0 && g[0] > 0.0) || (x.0 >= 1.0 && g[0] < 0.0);
+        let hold1 = (x.1 <= 0.0 && g[1] > 0.0) || (x.1 >= 1.0 && g[1] < 0.0);
+        let (h11, h22) = (hm[0] * (1.0 + lam) + 1e-300, hm[2] * (1.0 + lam) + 1e-300);
+        let d = match (hold0, hold1) {
+            (true, true) => break,
+            (true, false) => (0.0, -g[1] / h22),
+            (false, true) => (-g[0] / h11, 0.0),
+            (false, false) => {
+                let det = h11 * h22 - hm[1] * hm[1];
+                ((-g[0] * h22 + g[1] * hm[1]) / det, (-g[1] * h11 + g[0] * hm[1]) / det)
+            }
+        };
+        if !(d.0.is_finite() && d.1.is_finite()) {
             break;
         }
-        let cen = ((pts[0].0 + pts[1].0) / 2.0, (pts[0].1 + pts[1].1) / 2.0);
-        let refl = (c(cen.0 + (cen.0 - pts[2].0)), c(cen.1 + (cen.1 - pts[2].1)));
-        let fr = f(refl.0, refl.1);
-        evals += 1;
-        if fr < val[0] {
-            let exp = (c(cen.0 + 2.0 * (cen.0 - pts[2].0)), c(cen.1 + 2.0 * (cen.1 - pts[2].1)));
-            let fe = f(exp.0, exp.1);
-            evals += 1;
-            if fe < fr {
-                pts[2] = exp;
-                val[2] = fe;
-            } else {
-                pts[2] = refl;
-                val[2] = fr;
+        let xn = ((x.0 + d.0).clamp(0.0, 1.0), (x.1 + d.1).clamp(0.0, 1.0));
+        if (xn.0 - x.0).abs() + (xn.1 - x.1).abs() < 1e-13 {
+            break;
+        }
+        let sn = sums(xn.0, xn.1);
+        if sn.sse < s.sse {
+            let fall = (s.sse - sn.sse) / s.sse.max(1e-300);
+            // BFGS update of the curvature from the step and the change of the gradient.
+            let sv = [xn.0 - x.0, xn.1 - x.1];
+            let yv = [sn.jtr[0] - g[0], sn.jtr[1] - g[1]];
+            let sy = sv[0] * yv[0] + sv[1] * yv[1];
+            let hs = [hm[0] * sv[0] + hm[1] * sv[1], hm[1] * sv[0] + hm[2] * sv[1]];
+            let shs = sv[0] * hs[0] + sv[1] * hs[1];
+            if sy > 1e-12 * (sv[0].hypot(sv[1]) * yv[0].hypot(yv[1])) && shs > 0.0 {
+                hm = [
+                    hm[0] - hs[0] * hs[0] / shs + yv[0] * yv[0] / sy,
+                    hm[1] - hs[0] * hs[1] / shs + yv[0] * yv[1] / sy,
+                    hm[2] - hs[1] * hs[1] / shs + yv[1] * yv[1] / sy,
+                ];
             }
-        } else if fr < val[1] {
-            pts[2] = refl;
-            val[2] = fr;
+            x = xn;
+            s = sn;
+            lam = (lam * 0.25).max(1e-12);
+            if fall < tol {
+                break;
+            }
         } else {
-            let con = ((cen.0 + pts[2].0) / 2.0, (cen.1 + pts[2].1) / 2.0);
-            let fc = f(con.0, con.1);
-            evals += 1;
-            if fc < val[2] {
-                pts[2] = con;
-                val[2] = fc;
-            } else {
-                for i in 1..3 {
-                    pts[i] = ((pts[0].0 + pts[i].0) / 2.0, (pts[0].1 + pts[i].1) / 2.0);
-                    val[i] = f(pts[i].0, pts[i].1);
-                }
-                evals += 2;
+            lam *= 8.0;
+            if lam > 1e8 {
+                break;
             }
         }
     }
-    let mut b = 0;
-    for i in 1..3 {
-        if val[i] < val[b] {
-            b = i;
-        }
-    }
-    (pts[b], val[b])
+    (x, s.sse)
 }
 
 impl<const N: usize> TrialProblem<N> {
@@ -404,10 +506,29 @@ impl<const N: usize> TrialProblem<N> {
     /// The profiled cost: for outer unit coordinates (per segment kp_low, kd_low; then Tr) the
     /// pre-perception motion is integrated once; after `tp` each segment follows its own
     /// decoupled error dynamics in closed form, so each segment's high gains are chosen by a
-    /// separate two-dimensional search (grid, then Nelder-Mead) that minimises that channel's
-    /// squared error, which minimises the whole cost for these outer values. Returns the cost
-    /// (with the out-of-cube penalty) and the full unit vector.
+    /// separate two-dimensional search that minimises that channel's squared error, which
+    /// minimises the whole cost for these outer values: a grid (Kp evenly spaced in its square
+    /// root, where the squared error ripples when the damping is light; Kd in its log; bounds
+    /// included), then a bounded quasi-Newton search from the grid's two lowest local minima.
+    /// Returns the cost (with the out-of-cube penalty) and the full unit vector.
     pub fn profile(&self, outer: &[f64]) -> (f64, Vec<f64>) {
+        self.profile_effort(outer, &self.grid, INNER_STARTS, INNER_TOL)
+    }
+
+    /// [`TrialProblem::profile`] with a finer inner grid (30 x 12) and four starts: for the few
+    /// points the search finishes from (a narrow basin of the high gains can fall between the
+    /// search grid's lines).
+    pub fn profile_fine(&self, outer: &[f64]) -> (f64, Vec<f64>) {
+        self.profile_effort(outer, &self.grid_fine, FINE_STARTS, INNER_TOL)
+    }
+
+    /// [`TrialProblem::profile`] with a cheaper inner search (one start, stopped at a relative
+    /// fall of 1e-6): for the global search, which needs the cost's landscape, not its last digits.
+    pub fn profile_coarse(&self, outer: &[f64]) -> (f64, Vec<f64>) {
+        self.profile_effort(outer, &self.grid, 1, INNER_TOL_COARSE)
+    }
+
+    fn profile_effort(&self, outer: &[f64], grid: &InnerGrid, starts: usize, tol: f64) -> (f64, Vec<f64>) {
         use crate::control::ComputedTorque;
         let lay = self.space.layout.profile();
         let mut pen = 0.0;
@@ -460,33 +581,18 @@ impl<const N: usize> TrialProblem<N> {
                 let y = &self.dense_deg[k][first..=last];
                 let [kp_lo, kp_hi] = self.space.natural_range(ikp);
                 let [kd_lo, kd_hi] = self.space.natural_range(ikd);
-                // The squared error of this channel after tp for inner unit coordinates (a, b),
-                // missing samples (NaN) left out. With uniform spacing the sum is taken inside the
-                // recurrence (four interleaved accumulators over its four-sample chunks).
-                let mut sse = |a: f64, b: f64| -> f64 {
-                    let kp = (kp_lo + (kp_hi - kp_lo) * a.clamp(0.0, 1.0)).exp();
-                    let kd = (kd_lo + (kd_hi - kd_lo) * b.clamp(0.0, 1.0)).exp();
-                    match dt {
-                        Some(h) => sse_uniform(kp, kd, e0, de0, tau0, h, y, RAD_TO_DEG),
-                        None => {
-                            let mut s = 0.0;
-                            sweep(kp, kd, e0, de0, tau0, times, None, |i, e| {
-                                let d = e * RAD_TO_DEG - y[i];
-                                if !d.is_nan() {
-                                    s += d * d;
-                                }
-                            });
-                            s
-                        }
-                    }
-                };
-                let mut best = ((0.5, 0.5), f64::INFINITY);
-                match (&self.grid, dt) {
-                    (Some(grid), Some(_)) => {
-                        // Grid phase, SSE_LANES candidates at a time: their transition matrices over
-                        // the uniform spacing are precomputed, and the independent recurrences
+                let kp_of = |a: f64| (kp_lo + (kp_hi - kp_lo) * a).exp();
+                let kd_of = |b: f64| (kd_lo + (kd_hi - kd_lo) * b).exp();
+                // The grid: the squared error of this channel after tp at every grid point (inner
+                // unit coordinates, bounds included), missing samples (NaN) left out.
+                let mut gvals_buf = [f64::INFINITY; MAX_GRID_LEN];
+                let gvals = &mut gvals_buf[..grid.points.len()];
+                match dt {
+                    Some(_) => {
+                        // SSE_LANES candidates at a time: their transition matrices over the
+                        // uniform spacing are precomputed, and the independent recurrences
                         // interleave in one loop.
-                        for chunk in grid.chunks(SSE_LANES) {
+                        for (c, chunk) in grid.points.chunks(SSE_LANES).enumerate() {
                             let mut kk = [(0.0f64, 0.0f64); SSE_LANES];
                             let mut pm = [[[0.0f64; 2]; 2]; SSE_LANES];
                             for (l, g) in chunk.iter().enumerate() {
@@ -494,27 +600,39 @@ impl<const N: usize> TrialProblem<N> {
                                 pm[l] = g.p_dt;
                             }
                             let acc = sse_lanes::<SSE_LANES>(&kk[..chunk.len()], &pm[..chunk.len()], e0, de0, tau0, y, RAD_TO_DEG);
-                            for l in 0..chunk.len() {
-                                if acc[l] < best.1 {
-                                    best = ((chunk[l].a, chunk[l].b), acc[l]);
-                                }
-                            }
+                            gvals[c * SSE_LANES..c * SSE_LANES + chunk.len()].copy_from_slice(&acc[..chunk.len()]);
                         }
                     }
-                    _ => {
-                        for ia in 0..INNER_GRID {
-                            for ib in 0..INNER_GRID {
-                                let a = (ia as f64 + 0.5) / INNER_GRID as f64;
-                                let b = (ib as f64 + 0.5) / INNER_GRID as f64;
-                                let v = sse(a, b);
-                                if v < best.1 {
-                                    best = ((a, b), v);
+                    None => {
+                        for (i, v) in gvals.iter_mut().enumerate() {
+                            let (kp, kd) = (grid.points[i].kp, grid.points[i].kd);
+                            let mut s = 0.0;
+                            sweep(kp, kd, e0, de0, tau0, times, dt, |i, e| {
+                                let d = e * RAD_TO_DEG - y[i];
+                                if !d.is_nan() {
+                                    s += d * d;
                                 }
-                            }
+                            });
+                            *v = s;
                         }
                     }
                 }
-                nm2(&mut sse, best.0, 0.5 / INNER_GRID as f64, INNER_NM_EVALS)
+                // Then a bounded Levenberg-Marquardt from the best grid minima (the squared error
+                // is multimodal in the gains when the damping is light).
+                let mut gn = |a: f64, b: f64| -> GnSums {
+                    let da = if a + INNER_FD_STEP <= 1.0 { INNER_FD_STEP } else { -INNER_FD_STEP };
+                    let db = if b + INNER_FD_STEP <= 1.0 { INNER_FD_STEP } else { -INNER_FD_STEP };
+                    let (kp, kd) = (kp_of(a), kd_of(b));
+                    gn_sums([(kp, kd), (kp_of(a + da), kd), (kp, kd_of(b + db))], [1.0 / da, 1.0 / db], e0, de0, tau0, times, dt, y, RAD_TO_DEG)
+                };
+                let mut best = ((0.5, 0.5), f64::INFINITY);
+                for i in grid.minima(gvals, starts) {
+                    let r = lm2(&mut gn, (grid.points[i].a, grid.points[i].b), tol);
+                    if r.1 < best.1 {
+                        best = r;
+                    }
+                }
+                best
             };
             full[ikp] = best_ab.0;
             full[ikd] = best_ab.1;

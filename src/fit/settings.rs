@@ -17,9 +17,9 @@ pub struct FitOptions {
     pub particles: Option<usize>,
     /// Iterations of the swarm; `None`: the default.
     pub iterations: Option<u64>,
-    /// Distinct Nelder-Mead starts (at least 1); `None`: the default.
+    /// Distinct local-polish starts (at least 1); `None`: the default.
     pub polish_starts: Option<usize>,
-    /// Nelder-Mead iterations per run; `None`: the default.
+    /// Local-polish iterations ([`super::OptimizerSettings::polish_iterations`]); `None`: the default.
     pub polish_iterations: Option<u64>,
 }
 

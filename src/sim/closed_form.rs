@@ -239,9 +239,10 @@ pub fn sse_uniform(kp: f64, kd: f64, e0: f64, de0: f64, tau0_s: f64, h: f64, y: 
     s
 }
 
-/// Number of gain pairs the fit's profile gives [`sse_lanes`] at once (twelve independent
-/// recurrences hide the latency of each one's chain; the 6 x 6 grid is three passes).
-pub const SSE_LANES: usize = 12;
+/// Number of gain pairs the fit's profile gives [`sse_lanes`] at once: six independent
+/// recurrences hide the latency of each one's chain and still fit the SSE registers (twelve
+/// spilled to the stack and were 30 % slower; `cargo bench --bench fit -- "profiled cost"`).
+pub const SSE_LANES: usize = 6;
 
 /// [`sse_uniform`] for `L` gain pairs at once (their transition matrices over the spacing
 /// precomputed in `p_dt`), each lane summed in sample order (`d_0^2` first, then each sample in
@@ -278,4 +279,90 @@ pub fn sse_lanes<const L: usize>(kp_kd: &[(f64, f64)], p_dt: &[[[f64; 2]; 2]], e
         *a = 0.0;
     }
     acc
+}
+
+/// What a Gauss-Newton step for the gains of one segment needs, from one pass over the samples
+/// (see [`gn_sums`]): the sum of squared differences at the point, and with the forward-difference
+/// sensitivities `J` of the scaled response to the two coordinates, `J^T J` (`[11, 12, 22]`) and
+/// `J^T r` (`r` = scaled response - data).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GnSums {
+    /// `sum_i r_i^2` at the point.
+    pub sse: f64,
+    /// `J^T J` as `[j11, j12, j22]`.
+    pub jtj: [f64; 3],
+    /// `J^T r`.
+    pub jtr: [f64; 2],
+}
+
+/// [`GnSums`] for the gain pairs `kp_kd = [point, point moved in the first coordinate, point
+/// moved in the second]` (the moves are `1 / inv_step[k]` in the caller's coordinates, either
+/// sign): the three responses from `(e0, de0)`, `tau0_s` before `times_s[0]`, as in [`sweep`]
+/// (with `uniform_dt_s = Some(h)` the three recurrences interleave in one loop), and the sums over
+/// the samples whose `y` is not NaN.
+#[allow(clippy::too_many_arguments)] // a numeric kernel: plain numbers keep it allocation-free
+pub fn gn_sums(
+    kp_kd: [(f64, f64); 3],
+    inv_step: [f64; 2],
+    e0: f64,
+    de0: f64,
+    tau0_s: f64,
+    times_s: &[f64],
+    uniform_dt_s: Option<f64>,
+    y: &[f64],
+    scale: f64,
+) -> GnSums {
+    let mut out = GnSums { sse: 0.0, jtj: [0.0; 3], jtr: [0.0; 2] };
+    let mut add = |e: [f64; 3], yi: f64| {
+        let r = e[0] * scale - yi;
+        if r.is_nan() {
+            return;
+        }
+        let j1 = (e[1] - e[0]) * scale * inv_step[0];
+        let j2 = (e[2] - e[0]) * scale * inv_step[1];
+        out.sse += r * r;
+        out.jtj[0] += j1 * j1;
+        out.jtj[1] += j1 * j2;
+        out.jtj[2] += j2 * j2;
+        out.jtr[0] += j1 * r;
+        out.jtr[1] += j2 * r;
+    };
+    let n = y.len().min(times_s.len());
+    if n == 0 {
+        return out;
+    }
+    match uniform_dt_s {
+        Some(h) => {
+            let mut se = [0.0f64; 3];
+            let mut sd = [0.0f64; 3];
+            let mut pm = [[[0.0f64; 2]; 2]; 3];
+            for l in 0..3 {
+                let (kp, kd) = kp_kd[l];
+                let p0 = transition(kp, kd, tau0_s);
+                se[l] = p0[0][0] * e0 + p0[0][1] * de0;
+                sd[l] = p0[1][0] * e0 + p0[1][1] * de0;
+                pm[l] = transition(kp, kd, h);
+            }
+            add(se, y[0]);
+            for &yi in &y[1..n] {
+                for l in 0..3 {
+                    let p = &pm[l];
+                    let (e, de) = (se[l], sd[l]);
+                    se[l] = p[0][0] * e + p[0][1] * de;
+                    sd[l] = p[1][0] * e + p[1][1] * de;
+                }
+                add(se, yi);
+            }
+        }
+        None => {
+            let mut resp = vec![[0.0f64; 3]; n];
+            for (l, &(kp, kd)) in kp_kd.iter().enumerate() {
+                sweep(kp, kd, e0, de0, tau0_s, &times_s[..n], None, |i, e| resp[i][l] = e);
+            }
+            for (e, &yi) in resp.into_iter().zip(y) {
+                add(e, yi);
+            }
+        }
+    }
+    out
 }
