@@ -19,17 +19,7 @@ fn profiled_cost_equals_full_cost_at_the_profile_optimum() {
     let mut checked = 0;
     for (ds, ids) in [("seriesA-braking12-matched", ["V01", "V07", "V15"]), ("seriesA-braking12-mismatched", ["V03", "V11", "V20"])] {
         let ds = load_dataset(&root.join(ds)).unwrap();
-        let opts = RunOptions {
-            out_dir: std::env::temp_dir(),
-            template: None,
-            template_path: None,
-            settings: settings.clone(),
-            threads: None,
-            trials: Some(ids.iter().map(|s| s.to_string()).collect()),
-            force: true,
-            shard: None,
-            merge: false,
-        };
+        let opts = run_options(&settings, &ids);
         for job in jobs(&ds, &opts).unwrap() {
             let problem = build_problem::<2>(&job, &settings).unwrap();
             assert!(problem.has_profile(), "the default template has the closed form");
@@ -51,21 +41,26 @@ fn profiled_cost_equals_full_cost_at_the_profile_optimum() {
     assert_eq!(checked, 6);
 }
 
-fn problem_of(dataset: &str, id: &str) -> occufit::fit::problem::TrialProblem<2> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("volunteer_data");
-    let ds = load_dataset(&root.join(dataset)).unwrap();
-    let settings = FitSettings::default();
-    let opts = RunOptions {
+/// Options of a fit of the trials `ids` (nothing is written).
+fn run_options(settings: &FitSettings, ids: &[&str]) -> RunOptions {
+    RunOptions {
         out_dir: std::env::temp_dir(),
         template: None,
         template_path: None,
         settings: settings.clone(),
         threads: None,
-        trials: Some(vec![id.to_string()]),
+        trials: Some(ids.iter().map(|s| s.to_string()).collect()),
         force: true,
         shard: None,
         merge: false,
-    };
+    }
+}
+
+fn problem_of(dataset: &str, id: &str) -> occufit::fit::problem::TrialProblem<2> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("volunteer_data");
+    let ds = load_dataset(&root.join(dataset)).unwrap();
+    let settings = FitSettings::default();
+    let opts = run_options(&settings, &[id]);
     let job = &jobs(&ds, &opts).unwrap()[0];
     build_problem::<2>(job, &settings).unwrap()
 }
