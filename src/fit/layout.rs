@@ -298,16 +298,18 @@ impl ParamLayout {
     pub fn profile(&self) -> ProfileLayout {
         let mut outer = Vec::with_capacity(2 * self.n_segments + 1);
         let mut kp_low_outer = Vec::with_capacity(self.n_segments);
+        let mut kd_low_outer = Vec::with_capacity(self.n_segments);
         let mut inner = Vec::with_capacity(self.n_segments);
         for k in 0..self.n_segments {
             kp_low_outer.push(outer.len());
             outer.push(self.gain_index(k, GainField::KpLow));
+            kd_low_outer.push(outer.len());
             outer.push(self.gain_index(k, GainField::KdLow));
             inner.push((self.gain_index(k, GainField::KpHigh), self.gain_index(k, GainField::KdHigh)));
         }
         let reaction_time_outer = outer.len();
         outer.push(self.reaction_time_index());
-        ProfileLayout { outer, kp_low_outer, reaction_time_outer, inner }
+        ProfileLayout { outer, kp_low_outer, kd_low_outer, reaction_time_outer, inner }
     }
 }
 
@@ -318,6 +320,8 @@ pub struct ProfileLayout {
     pub outer: Vec<usize>,
     /// Per segment, the outer position of its `kp_low`.
     pub kp_low_outer: Vec<usize>,
+    /// Per segment, the outer position of its `kd_low`.
+    pub kd_low_outer: Vec<usize>,
     /// The outer position of the reaction time.
     pub reaction_time_outer: usize,
     /// Per segment, the full positions of its (`kp_high`, `kd_high`).

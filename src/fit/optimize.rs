@@ -4,10 +4,11 @@
 //! Where the profile applies ([`TrialProblem::has_profile`]: perfect internal model,
 //! `perceived` feedforward), the swarm searches the profiled cost over the outer coordinates
 //! (low gains, Tr) in a box 15 % wider than the unit cube, clamped onto it, and a second, smaller
-//! swarm the other half of Tr's range; a scan of Tr at five points, the starts distinct in Tr,
-//! the other half's best and corner starts (`kp_low` at its bounds, all together and each alone)
-//! are polished by Nelder-Mead on the profile, and every distinct result is finished jointly in
-//! all parameters on the full cost by the bounded Levenberg-Marquardt of [`super::lm`]
+//! swarm the other half of Tr's range; a scan of Tr at five points (with the best low gains, and
+//! with the low gains at their corners), the starts distinct in Tr, the other half's best, the
+//! corner scan's best and corner starts (`kp_low`, `kd_low` at their bounds; each `kp_low` alone)
+//! are polished by Nelder-Mead on the profile, and every distinct result is finished jointly in all parameters on the full cost by the bounded Levenberg-Marquardt of
+//! [`super::lm`]
 //! ([`optimize`]). Otherwise the swarm works on the full cost over the unit cube and its best
 //! distinct particles, with any warm starts, are polished by the same Levenberg-Marquardt
 //! ([`optimize_local`]).
@@ -160,35 +161,42 @@ pub fn optimize<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerS
         let costs: Vec<f64> = scan.par_iter().map(|p| problem.profile(p).0).collect();
         cands.extend(costs.into_iter().zip(scan));
     }
+    // And the corners of the low gains (every kp_low at one bound, every kd_low at one bound)
+    // at the same five Tr: fits sit there, and a swarm rarely reaches a corner in all
+    // coordinates at once; the best of them is a start of its own.
+    let mut corner_scan = Vec::new();
+    for vp in [0.0, 1.0] {
+        for vd in [0.0, 1.0] {
+            for tr in [0.0, 0.25, 0.5, 0.75, 1.0] {
+                let mut p = vec![0.0; d];
+                for &i in &lay.kp_low_outer {
+                    p[i] = vp;
+                }
+                for &i in &lay.kd_low_outer {
+                    p[i] = vd;
+                }
+                p[tri] = tr;
+                corner_scan.push(p);
+            }
+        }
+    }
+    let costs: Vec<f64> = corner_scan.par_iter().map(|p| problem.profile(p).0).collect();
+    let corner_best = costs.iter().zip(&corner_scan).min_by(|a, b| a.0.total_cmp(b.0)).map(|(_, p)| p.clone());
+    cands.extend(costs.into_iter().zip(corner_scan));
     // The cost is multimodal mainly in Tr (the low gains lie in flat valleys): the starts are the
     // best candidate and the best ones whose Tr differs from every chosen start's, and the other
     // half's best.
     let mut starts = distinct_in(cands, settings.polish_starts, |p| vec![p[p.len() - 1]], 0.12);
-    if let Some(p) = other_half {
-        if starts.iter().all(|q| dist(q, &p) > 0.0) {
-            starts.push(p);
+    for p in other_half.iter().chain(&corner_best) {
+        if starts.iter().all(|q| dist(q, p) > 0.0) {
+            starts.push(p.clone());
         }
     }
     // Fits often sit on a bound of the weakly determined low gains (the thesis' tables show it
-    // again and again): also start from the best point with every proportional low gain at its
-    // lower and at its upper bound, and (several segments) with each one alone there.
+    // again and again): also start from the best point with low gains at their bounds (see
+    // `corner_starts`).
     if let Some(b) = starts.first().cloned() {
-        for corner in [0.0, 1.0] {
-            let mut c = b.clone();
-            for &i in &lay.kp_low_outer {
-                c[i] = corner;
-            }
-            starts.push(c);
-        }
-        if lay.kp_low_outer.len() > 1 {
-            for corner in [0.0, 1.0] {
-                for &i in &lay.kp_low_outer {
-                    let mut c = b.clone();
-                    c[i] = corner;
-                    starts.push(c);
-                }
-            }
-        }
+        starts.extend(corner_starts(&b, &lay));
     }
     let mut unique: Vec<Vec<f64>> = Vec::with_capacity(starts.len());
     for s in starts {
@@ -209,7 +217,9 @@ pub fn optimize<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerS
         })
         .collect::<Result<_, _>>()?;
     polished.sort_by(|a, b| a.cost.total_cmp(&b.cost));
-    // Starts that the polish took to the same point (within 1e-3 in the unit cube) are finished once.
+    // Starts that the polish took to the same point (within 1e-3 in the unit cube) are finished
+    // once. Every other one is finished: on braking matched V11 the best fit came from a result
+    // of the polish 2 % above the best one (the low gains' flat valleys).
     let mut distinct: Vec<Optimum> = Vec::with_capacity(polished.len());
     for o in polished {
         if distinct.iter().all(|k| dist(&k.unit, &o.unit) > DISTINCT_OPTIMA) {
@@ -248,6 +258,32 @@ fn local_lm_iters(s: &OptimizerSettings) -> usize {
     (s.polish_iterations * 2 / 5).max(5) as usize
 }
 
+/// Corner starts from `b` (outer unit coordinates): every `kp_low` (and every `kd_low`) at its
+/// lower and at its upper bound, the others as in `b`, and with several segments each `kp_low`
+/// alone at either bound.
+fn corner_starts(b: &[f64], lay: &super::layout::ProfileLayout) -> Vec<Vec<f64>> {
+    let set = |idx: &[usize], v: f64| {
+        let mut c = b.to_vec();
+        for &i in idx {
+            c[i] = v;
+        }
+        c
+    };
+    let mut out = Vec::new();
+    for v in [0.0, 1.0] {
+        out.push(set(&lay.kp_low_outer, v));
+        out.push(set(&lay.kd_low_outer, v));
+    }
+    if lay.kp_low_outer.len() > 1 {
+        for v in [0.0, 1.0] {
+            for &i in &lay.kp_low_outer {
+                out.push(set(&[i], v));
+            }
+        }
+    }
+    out
+}
+
 /// Euclidean distance of two points.
 fn dist(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
@@ -270,8 +306,9 @@ pub fn describe(s: &OptimizerSettings, profiled: bool) -> String {
              (a {}x{} grid, Kp evenly spaced in its square root and Kd in its log, bounds included; then a bounded quasi-Newton search from the grid's {} lowest local minima); \
              argmin ParticleSwarm ({} particles, {} iterations, seeded Xoshiro256++) over the outer coordinates (low gains in log space, Tr) in a box {:.0} % wider than the bounds, clamped onto them, \
              and a second swarm ({} particles, {} iterations) over the half of Tr's range the first one's best is not in (both with a one-start inner search); \
-             a scan of Tr at five points with the best low gains; argmin NelderMead on the profile ({} + {} iterations, restarted once) from the {} best candidates with distinct Tr, the second swarm's best, \
-             and corner starts (every kp_low at its lower and at its upper bound, together and each alone), in parallel; \
+             a scan of Tr at five points with the best low gains, and of the four corners of the low gains (every kp_low at one bound, every kd_low at one bound) at the same five Tr; \
+             argmin NelderMead on the profile ({} + {} iterations, restarted once) from the {} best candidates with distinct Tr, the second swarm's best, the corner scan's best, \
+             and corner starts from the best (every kp_low, and every kd_low, at its lower and at its upper bound; each kp_low alone at either bound), in parallel; \
              every distinct result, its high gains from a finer inner grid ({}x{}, {} starts), finished jointly in all parameters on the full cost by a bounded, re-weighted Levenberg-Marquardt (at most {} Jacobians, forward differences of {:e} in the unit cube); the best is kept",
             INNER_GRID_DESCRIPTION.0,
             INNER_GRID_DESCRIPTION.1,
