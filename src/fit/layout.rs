@@ -215,6 +215,11 @@ impl ParamLayout {
         self.slots.iter().position(|s| *s == Slot::Gain { segment, field }).expect("segment within the layout")
     }
 
+    /// Positions of every segment's `kp_high` and `kd_high`.
+    pub fn high_gain_indices(&self) -> Vec<usize> {
+        (0..self.n_segments).flat_map(|k| [self.gain_index(k, GainField::KpHigh), self.gain_index(k, GainField::KdHigh)]).collect()
+    }
+
     /// Position of the reaction time.
     pub fn reaction_time_index(&self) -> usize {
         self.slots.iter().position(|s| *s == Slot::ReactionTime).expect("every layout has a reaction time")

@@ -86,11 +86,22 @@ pub fn polish<const N: usize>(problem: &TrialProblem<N>, start: &[f64], s: &LmSe
         let r0 = stack(&res, &beta);
         let m = r0.len();
         let mut jac = DMatrix::<f64>::zeros(m, d);
+        // On the fast path the columns of the high gains share the point's motion up to
+        // perception: integrated once (the same numbers as a whole run each).
+        let pre = problem.pre_perception(&problem.space.values(&u));
+        let high = problem.space.layout.high_gain_indices();
         for j in 0..d {
             let h = if u[j] + s.fd_step <= 1.0 { s.fd_step } else { -s.fd_step };
             let mut up = u.clone();
             up[j] += h;
-            let (rj, _) = residuals(problem, &up);
+            let (rj, _) = match (&pre, high.contains(&j)) {
+                (Some(pre), true) => {
+                    let ev = problem.evaluate_with_pre(&problem.space.values(&up), pre);
+                    let c = problem.cost_of(&ev);
+                    (ev.residuals_deg, c)
+                }
+                _ => residuals(problem, &up),
+            };
             let rj = stack(&rj, &beta);
             if rj.iter().any(|x| !x.is_finite()) {
                 continue;

@@ -343,6 +343,43 @@ impl<const N: usize> TrialProblem<N> {
         Evaluation { residuals_deg: residuals, simulated_deg: simulated }
     }
 
+    /// For a problem on the fast path without free parameters or a belt channel: the motion up to
+    /// perception at `values` (angles at the output times up to `tp`, and the state there), which
+    /// [`TrialProblem::evaluate_with_pre`] reuses for parameter vectors that differ from `values`
+    /// only in high gains. `None` for other problems.
+    pub fn pre_perception(&self, values: &[f64]) -> Option<(crate::sim::PreState<N>, Vec<SVector<f64, N>>)> {
+        if !self.has_profile() || self.targets.len() > N {
+            return None;
+        }
+        let (gains, tr) = self.space.layout.unpack(values);
+        let sch = Schedule::<N>::new(&gains, self.onset_s, tr, self.prepared.feedforward);
+        let ctrl = crate::control::ComputedTorque { internal: self.prepared.internal, schedule: sch, phi_d: self.prepared.phi0 };
+        let mut out = vec![SVector::<f64, N>::zeros(); self.out_times.len()];
+        let pre = crate::sim::run_fast_pre(&ctrl, self.prepared.phi0, &self.pulse, &self.out_times, &self.opts, &mut out);
+        Some((pre, out))
+    }
+
+    /// [`TrialProblem::evaluate_values`] with the motion up to perception from
+    /// [`TrialProblem::pre_perception`] of a parameter vector with the same low gains and `Tr`:
+    /// only the closed-form part is computed (the same numbers, bit for bit, as a whole run).
+    pub fn evaluate_with_pre(&self, values: &[f64], pre: &(crate::sim::PreState<N>, Vec<SVector<f64, N>>)) -> Evaluation {
+        self.evaluations.fetch_add(1, Ordering::Relaxed);
+        let (gains, tr) = self.space.layout.unpack(values);
+        let sch = Schedule::<N>::new(&gains, self.onset_s, tr, self.prepared.feedforward);
+        let ctrl = crate::control::ComputedTorque { internal: self.prepared.internal, schedule: sch, phi_d: self.prepared.phi0 };
+        let mut out = pre.1.clone();
+        crate::sim::run_fast_post(&ctrl, &pre.0, &self.out_times, &mut out);
+        let phi0 = self.prepared.phi0;
+        let residuals = self
+            .targets
+            .iter()
+            .enumerate()
+            .map(|(k, tg)| tg.index.iter().zip(&tg.value_deg).map(|(&i, &y)| (out[i][k] - phi0[k]).to_degrees() - y).collect())
+            .collect();
+        let simulated = (0..N).map(|k| out.iter().map(|p| (p[k] - phi0[k]).to_degrees()).collect()).collect();
+        Evaluation { residuals_deg: residuals, simulated_deg: simulated }
+    }
+
     /// The evaluation of parameters that make no valid model (a free parameter outside what
     /// the model file allows): infinite residuals, so the cost is the largest number.
     fn infeasible(&self) -> Evaluation {

@@ -260,6 +260,12 @@ pub fn run_fast<const N: usize>(
     out: &mut [SVector<f64, N>],
 ) {
     let pre = run_fast_pre(ctrl, phi0, pulse, out_times, opts, out);
+    run_fast_post(ctrl, &pre, out_times, out);
+}
+
+/// The closed-form part of the fast path: from the state `pre` (of [`run_fast_pre`] with the same
+/// low gains and `Tr`) on, with `ctrl`'s high gains, writing `out[pre.n_pre..]`.
+pub fn run_fast_post<const N: usize>(ctrl: &ComputedTorque<N>, pre: &PreState<N>, out_times: &[f64], out: &mut [SVector<f64, N>]) {
     let (n_pre, phi_p, w_p, t_int_end) = (pre.n_pre, pre.phi_tp, pre.w_tp, pre.tp_s);
     let sch = &ctrl.schedule;
     let times = &out_times[n_pre..];
