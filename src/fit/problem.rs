@@ -331,16 +331,37 @@ impl<const N: usize> TrialProblem<N> {
         } else {
             prepared.run(&sch, &self.pulse, &self.out_times, &self.opts, &mut out);
         }
+        self.evaluation_of(&out, prepared.phi0, &tension)
+    }
+
+    /// The evaluation of a simulated run: absolute angles `out` at the output times (relative to
+    /// `phi0`) and, with a belt channel, the belt tension in N.
+    fn evaluation_of(&self, out: &[SVector<f64, N>], phi0: SVector<f64, N>, tension_n: &[f64]) -> Evaluation {
         let mut residuals = Vec::with_capacity(self.targets.len());
         let mut simulated = Vec::with_capacity(self.targets.len());
         for (k, tg) in self.targets.iter().enumerate() {
             // Segment channels in deg; the belt channel (after them) in kN.
             let sim: Vec<f64> =
-                if k < N { out.iter().map(|p| (p[k] - prepared.phi0[k]).to_degrees()).collect() } else { tension.iter().map(|t| t / 1000.0).collect() };
+                if k < N { out.iter().map(|p| (p[k] - phi0[k]).to_degrees()).collect() } else { tension_n.iter().map(|t| t / 1000.0).collect() };
             residuals.push(tg.index.iter().zip(&tg.value_deg).map(|(&i, &y)| sim[i] - y).collect());
             simulated.push(sim);
         }
         Evaluation { residuals_deg: residuals, simulated_deg: simulated }
+    }
+
+    /// The computed-torque controller of the fast path at physical parameter values.
+    fn fast_controller(&self, values: &[f64]) -> crate::control::ComputedTorque<N> {
+        let (gains, tr) = self.space.layout.unpack(values);
+        let sch = Schedule::<N>::new(&gains, self.onset_s, tr, self.prepared.feedforward);
+        crate::control::ComputedTorque { internal: self.prepared.internal, schedule: sch, phi_d: self.prepared.phi0 }
+    }
+
+    /// The fast path's motion up to perception for `ctrl`: the state there, and the absolute
+    /// angles at the output times up to it (the rest of the vector zero).
+    fn fast_pre(&self, ctrl: &crate::control::ComputedTorque<N>) -> (crate::sim::PreState<N>, Vec<SVector<f64, N>>) {
+        let mut out = vec![SVector::<f64, N>::zeros(); self.out_times.len()];
+        let pre = crate::sim::run_fast_pre(ctrl, self.prepared.phi0, &self.pulse, &self.out_times, &self.opts, &mut out);
+        (pre, out)
     }
 
     /// For a problem on the fast path without free parameters or a belt channel: the motion up to
@@ -351,12 +372,7 @@ impl<const N: usize> TrialProblem<N> {
         if !self.has_profile() || self.targets.len() > N {
             return None;
         }
-        let (gains, tr) = self.space.layout.unpack(values);
-        let sch = Schedule::<N>::new(&gains, self.onset_s, tr, self.prepared.feedforward);
-        let ctrl = crate::control::ComputedTorque { internal: self.prepared.internal, schedule: sch, phi_d: self.prepared.phi0 };
-        let mut out = vec![SVector::<f64, N>::zeros(); self.out_times.len()];
-        let pre = crate::sim::run_fast_pre(&ctrl, self.prepared.phi0, &self.pulse, &self.out_times, &self.opts, &mut out);
-        Some((pre, out))
+        Some(self.fast_pre(&self.fast_controller(values)))
     }
 
     /// [`TrialProblem::evaluate_values`] with the motion up to perception from
@@ -364,20 +380,9 @@ impl<const N: usize> TrialProblem<N> {
     /// only the closed-form part is computed (the same numbers, bit for bit, as a whole run).
     pub fn evaluate_with_pre(&self, values: &[f64], pre: &(crate::sim::PreState<N>, Vec<SVector<f64, N>>)) -> Evaluation {
         self.evaluations.fetch_add(1, Ordering::Relaxed);
-        let (gains, tr) = self.space.layout.unpack(values);
-        let sch = Schedule::<N>::new(&gains, self.onset_s, tr, self.prepared.feedforward);
-        let ctrl = crate::control::ComputedTorque { internal: self.prepared.internal, schedule: sch, phi_d: self.prepared.phi0 };
         let mut out = pre.1.clone();
-        crate::sim::run_fast_post(&ctrl, &pre.0, &self.out_times, &mut out);
-        let phi0 = self.prepared.phi0;
-        let residuals = self
-            .targets
-            .iter()
-            .enumerate()
-            .map(|(k, tg)| tg.index.iter().zip(&tg.value_deg).map(|(&i, &y)| (out[i][k] - phi0[k]).to_degrees() - y).collect())
-            .collect();
-        let simulated = (0..N).map(|k| out.iter().map(|p| (p[k] - phi0[k]).to_degrees()).collect()).collect();
-        Evaluation { residuals_deg: residuals, simulated_deg: simulated }
+        crate::sim::run_fast_post(&self.fast_controller(values), &pre.0, &self.out_times, &mut out);
+        self.evaluation_of(&out, self.prepared.phi0, &[])
     }
 
     /// The evaluation of parameters that make no valid model (a free parameter outside what
@@ -566,7 +571,6 @@ impl<const N: usize> TrialProblem<N> {
     }
 
     fn profile_effort(&self, outer: &[f64], grid: &InnerGrid, starts: usize, tol: f64) -> (f64, Vec<f64>) {
-        use crate::control::ComputedTorque;
         let lay = self.space.layout.profile();
         let mut pen = 0.0;
         for &x in outer {
@@ -583,13 +587,8 @@ impl<const N: usize> TrialProblem<N> {
         for (o, &i) in lay.outer.iter().enumerate() {
             full[i] = outer[o].clamp(0.0, 1.0);
         }
-        let values = self.space.values(&full);
-        let (gains, tr) = self.space.layout.unpack(&values);
         self.evaluations.fetch_add(1, Ordering::Relaxed);
-        let sch = Schedule::<N>::new(&gains, self.onset_s, tr, self.prepared.feedforward);
-        let ctrl = ComputedTorque { internal: self.prepared.internal, schedule: sch, phi_d: self.prepared.phi0 };
-        let mut out = vec![SVector::<f64, N>::zeros(); self.out_times.len()];
-        let pre = crate::sim::run_fast_pre(&ctrl, self.prepared.phi0, &self.pulse, &self.out_times, &self.opts, &mut out);
+        let (pre, out) = self.fast_pre(&self.fast_controller(&self.space.values(&full)));
         let n_pre = pre.n_pre;
         let mut cost = 0.0;
         for (k, tg) in self.targets.iter().enumerate() {
