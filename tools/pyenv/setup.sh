@@ -14,8 +14,12 @@ if [ -x "$venv/bin/python" ] && [ -f "$stamp" ] && cmp -s "$req" "$stamp"; then
   echo "$venv/bin/python"
   exit 0
 fi
+rm -rf "$venv"  # a half-made or outdated environment is made again from scratch
 python3 -m venv "$venv" >&2
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check --upgrade pip >&2
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$req" >&2
+# No download cache (it would hold every wheel a second time) and no dependency resolution:
+# the requirements file lists every package, pinned (see its header).
+pip=("$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-cache-dir)
+"${pip[@]}" --upgrade pip >&2
+"${pip[@]}" --no-deps -r "$req" >&2
 cp "$req" "$stamp"
 echo "$venv/bin/python"
