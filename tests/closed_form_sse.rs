@@ -1,8 +1,8 @@
-//! The profile's squared-error kernels (`sse_uniform`, `sse_lanes`) against summing what the
-//! closed-form recurrence (`sweep`, `sweep_lanes`) visits: they must give the same bits, so
+//! The profile's squared-error kernels (`sse_lanes`, `gn_sums`) against summing what the
+//! closed-form recurrence (`sweep_lanes`) visits: they must give the same bits, so
 //! that the fit's search path, and with it every fitted number, is what it was before them.
 
-use occufit::sim::closed_form::{gn_sums, sse_lanes, sse_uniform, sweep, sweep_lanes, transition, GnSums, LANES, SSE_LANES};
+use occufit::sim::closed_form::{gn_sums, sse_lanes, sweep_lanes, transition, GnSums, LANES, SSE_LANES};
 use proptest::prelude::*;
 
 const SCALE: f64 = 180.0 / std::f64::consts::PI;
@@ -12,47 +12,8 @@ fn data(n: usize, mask: &[bool]) -> Vec<f64> {
     (0..n).map(|i| if mask[i % mask.len()] { f64::NAN } else { 3.0 * (0.07 * i as f64).sin() - 0.5 }).collect()
 }
 
-/// The profile's summation before the kernels: `d_0^2`, four interleaved accumulators over the
-/// four-sample chunks, then the rest in order.
-fn reference_sse(kp: f64, kd: f64, e0: f64, de0: f64, tau0: f64, h: f64, y: &[f64]) -> f64 {
-    let times: Vec<f64> = (0..y.len()).map(|i| i as f64 * h).collect();
-    let n_chunked = 4 * ((y.len() - 1) / 4);
-    let mut s = 0.0;
-    let mut acc = [0.0f64; 4];
-    sweep(kp, kd, e0, de0, tau0, &times, Some(h), |i, e| {
-        if i == n_chunked + 1 {
-            s += acc[0] + acc[1] + acc[2] + acc[3];
-            acc = [0.0; 4];
-        }
-        let d = e * SCALE - y[i];
-        if d.is_nan() {
-            return;
-        }
-        if i >= 1 && i <= n_chunked {
-            acc[(i - 1) % 4] += d * d;
-        } else {
-            s += d * d;
-        }
-    });
-    s + (acc[0] + acc[1] + acc[2] + acc[3])
-}
-
 proptest! {
     #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
-
-    /// Underdamped, overdamped and near-critical gains (the bounds of the fit and beyond), any
-    /// length from 1 sample, any pattern of missing samples: the same bits.
-    #[test]
-    fn sse_uniform_is_the_chunked_sum_of_the_sweep(
-        ln_kp in 0.0f64..6.0, ln_kd in -1.0f64..4.0, e0 in -0.3f64..0.3, de0 in -2.0f64..2.0,
-        tau0 in 0.0f64..0.01, n in 1usize..260, mask in proptest::collection::vec(proptest::bool::weighted(0.15), 1..17),
-    ) {
-        let (kp, kd, h) = (ln_kp.exp(), ln_kd.exp(), 0.01);
-        let y = data(n, &mask);
-        let got = sse_uniform(kp, kd, e0, de0, tau0, h, &y, SCALE);
-        let want = reference_sse(kp, kd, e0, de0, tau0, h, &y);
-        prop_assert_eq!(got.to_bits(), want.to_bits(), "{} vs {}", got, want);
-    }
 
     /// Each lane of `sse_lanes` (any lane count, partly filled) is the in-order sum of what
     /// `sweep_lanes` visits for that lane, missing samples left out.

@@ -2,8 +2,8 @@
 //! `perceived` feedforward every segment's error `e = phi - phi_d` obeys
 //! `e'' + kd e' + kp e = 0` from `tp` on (`../shared/spec/model.md`). This module is the one
 //! place that evaluates it: the exact 2x2 transition matrix ([`transition`]) and the recurrence
-//! over output times ([`sweep`], and [`sweep_lanes`] for several gain pairs at once; [`sse_uniform`] and
-//! [`sse_lanes`] sum squared differences to data inside the recurrence). Both the
+//! over output times ([`sweep`], and [`sweep_lanes`] for several gain pairs at once; [`sse_lanes`] and
+//! [`gn_sums`] sum squared differences to data inside the recurrence). Both the
 //! simulator's fast path ([`super::run_fast`]) and the fit's profile use it.
 
 /// Closed-form solution of `e'' + kd e' + kp e = 0` at time `tau` from `(e0, de0)`: `(e, e')`.
@@ -190,61 +190,14 @@ fn masked_sq(e: f64, y: f64, scale: f64) -> f64 {
     }
 }
 
-/// The sum of squared differences `sum_i (e(t_i) scale - y_i)^2` over the uniform times
-/// `t_i = t_0 + i h` (`t_0` is `tau0_s` after perception), samples whose `y_i` is NaN left out:
-/// [`sweep`] with `uniform_dt_s = Some(h)` and the sum taken inside the recurrence. The sum is
-/// `d_0^2`, plus four interleaved accumulators (one per position in the four-sample chunks,
-/// added left to right), plus the samples after the last whole chunk in order: the same
-/// operations in the same order as the fit's profile has always summed them, so the result is
-/// bit-identical to summing what [`sweep`] visits that way.
-#[inline]
-#[allow(clippy::too_many_arguments)] // a numeric kernel: plain numbers keep it allocation-free
-pub fn sse_uniform(kp: f64, kd: f64, e0: f64, de0: f64, tau0_s: f64, h: f64, y: &[f64], scale: f64) -> f64 {
-    let n = y.len();
-    if n == 0 {
-        return 0.0;
-    }
-    let p0 = transition(kp, kd, tau0_s);
-    let mut e = p0[0][0] * e0 + p0[0][1] * de0;
-    let mut de = p0[1][0] * e0 + p0[1][1] * de0;
-    let mut s = 0.0;
-    s += masked_sq(e, y[0], scale);
-    let p1 = transition(kp, kd, h);
-    let p2 = mat2_mul(&p1, &p1);
-    let p3 = mat2_mul(&p2, &p1);
-    let p4 = mat2_mul(&p2, &p2);
-    let mut acc = [0.0f64; 4];
-    let mut i = 1;
-    for c in y[1..].chunks_exact(4) {
-        let e1 = p1[0][0] * e + p1[0][1] * de;
-        let e2 = p2[0][0] * e + p2[0][1] * de;
-        let e3 = p3[0][0] * e + p3[0][1] * de;
-        let e4 = p4[0][0] * e + p4[0][1] * de;
-        de = p4[1][0] * e + p4[1][1] * de;
-        e = e4;
-        acc[0] += masked_sq(e1, c[0], scale);
-        acc[1] += masked_sq(e2, c[1], scale);
-        acc[2] += masked_sq(e3, c[2], scale);
-        acc[3] += masked_sq(e4, c[3], scale);
-        i += 4;
-    }
-    s += acc[0] + acc[1] + acc[2] + acc[3];
-    while i < n {
-        let e1 = p1[0][0] * e + p1[0][1] * de;
-        de = p1[1][0] * e + p1[1][1] * de;
-        e = e1;
-        s += masked_sq(e, y[i], scale);
-        i += 1;
-    }
-    s
-}
-
 /// Number of gain pairs the fit's profile gives [`sse_lanes`] at once: six independent
 /// recurrences hide the latency of each one's chain and still fit the SSE registers (twelve
 /// spilled to the stack and were 30 % slower; `cargo bench --bench fit -- "profiled cost"`).
 pub const SSE_LANES: usize = 6;
 
-/// [`sse_uniform`] for `L` gain pairs at once (their transition matrices over the spacing
+/// The sums of squared differences `sum_i (e(t_i) scale - y_i)^2` over uniform output times
+/// `t_i = tau0_s + i dt` after perception, samples whose `y_i` is NaN left out, for `L` gain
+/// pairs at once (their transition matrices over the spacing
 /// precomputed in `p_dt`), each lane summed in sample order (`d_0^2` first, then each sample in
 /// turn); lanes past `kp_kd.len()` give 0. Bit-identical to summing what [`sweep_lanes`] visits
 /// in order, missing samples left out, whatever `L`.
