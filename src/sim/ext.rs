@@ -204,7 +204,27 @@ struct Rhs<'a, const N: usize> {
     cache_u: SVector<f64, N>,
 }
 
-impl<const N: usize> Rhs<'_, N> {
+impl<'a, const N: usize> Rhs<'a, N> {
+    /// At the start of a run (no cached command), with the records `recs` (empty: a capacity).
+    fn new(body: &'a Body<N>, ctl: &'a Muscles<N>, pulse: &'a Pulse, recs: Vec<Rec<N>>) -> Self {
+        let mut inv_tau = [0.0; 2];
+        for (inv, tau) in inv_tau.iter_mut().zip(&ctl.lags[..ctl.n_lags]) {
+            *inv = 1.0 / tau;
+        }
+        Rhs {
+            body,
+            ctl,
+            pulse,
+            hist: History { rest_until: pulse.t_start(), phi0: body.phi0, recs, cursor: 0 },
+            trig0: Trig::of(&body.phi0),
+            trig: TrigCache::new(),
+            trig_sensed: TrigCache::new(),
+            inv_tau,
+            cache_t: f64::NAN,
+            cache_u: SVector::zeros(),
+        }
+    }
+
     #[inline]
     fn command_at(&mut self, t: f64, a_h: f64, tr: &Trig<N>, y: &Y<N>) -> SVector<f64, N> {
         if !self.ctl.active {
@@ -240,17 +260,10 @@ impl<const N: usize> Rhs<'_, N> {
     }
 }
 
-/// Run the extended model from rest at the pulse's first sample; writes the absolute angles
-/// (and the belt tension) at `out_times` (ascending).
-pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, out_times: &[f64], opts: &SimOptions, out: ExtOut<'_, N>) {
-    let ExtOut { phi: out_phi, tension_n: mut out_t, rates: mut out_w } = out;
-    let t_start = pulse.t_start();
-    let t_end = out_times.last().copied().unwrap_or(t_start).max(t_start);
-    let d = ctl.delay_s;
-    let h_max = step_bound(ctl, opts);
+/// The static knots of a run besides the pulse's and the output times (ascending): `tp`, the
+/// kinks of a `delayed` feedforward after it, the retraction table's times.
+fn static_knots<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse) -> Vec<f64> {
     let sch = &ctl.schedule;
-
-    // Static knots.
     let mut extra = vec![sch.tp_s];
     if sch.feedforward == crate::modelfile::Feedforward::Delayed {
         extra.extend(pulse.time_s.iter().map(|t| t + sch.reaction_time_s).filter(|&t| t > sch.tp_s));
@@ -259,77 +272,118 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
         extra.extend(b.table.iter().map(|p| p[0]));
     }
     extra.sort_by(|a, b| a.total_cmp(b));
-    let delayed_pts = [t_start, sch.tp_s];
-    let none: &[f64] = &[];
-    let mut knots = KnotStream {
-        lists: [
-            (if d > 0.0 { &pulse.time_s } else { none }, d),
-            (if d > 0.0 { &delayed_pts } else { none }, d),
-            (&pulse.time_s, 0.0),
-            (out_times, 0.0),
-            (&extra, 0.0),
-        ],
-        idx: [0; 5],
-    };
-    let mut dyn_knots: Vec<f64> = Vec::new();
+    extra
+}
 
-    let phi0 = body.phi0;
-    let trig0 = Trig::of(&phi0);
-    let zero = SVector::<f64, N>::zeros();
-    let u0 = if !ctl.active { zero } else { ctl.command(t_start, &trig0, &phi0, &zero, ctl.perceived(t_start, pulse.at(t_start), pulse)) };
-    let y0 = Y { phi: phi0, w: zero, x1: u0, x2: u0 };
-    let mut inv_tau = [0.0; 2];
-    for (inv, tau) in inv_tau.iter_mut().zip(&ctl.lags[..ctl.n_lags]) {
-        *inv = 1.0 / tau;
-    }
-    let cap = if d > 0.0 { ((t_end - t_start) / h_max) as usize + 3 * pulse.time_s.len() + 16 } else { 0 };
-    let mut rhs = Rhs {
-        body,
-        ctl,
-        pulse,
-        hist: History { rest_until: t_start, phi0, recs: Vec::with_capacity(cap), cursor: 0 },
-        trig0,
-        trig: TrigCache::new(),
-        trig_sensed: TrigCache::new(),
-        inv_tau,
-        cache_t: f64::NAN,
-        cache_u: zero,
-    };
-    let n_el = body.elements();
-    let mut modes = body.modes_of(t_start, &phi0, &zero);
-    let mut y = y0;
-    let mut at_rest = true;
-    let mut rest_checked_until = f64::NAN;
-    let mut t = t_start;
-    let mut oi = 0;
-    let mut record = |oi: &mut usize, b: f64, y: &Y<N>, out_t: &mut Option<&mut [f64]>| {
-        while *oi < out_times.len() && out_times[*oi] <= b + 1e-12 {
-            out_phi[*oi] = y.phi;
-            if let Some(r) = out_w.as_deref_mut() {
-                r[*oi] = y.w;
-            }
-            if let Some(tt) = out_t.as_deref_mut() {
-                tt[*oi] = body.belt_tension(out_times[*oi].max(t_start), &y.phi, &y.w);
-            }
-            *oi += 1;
+impl<'a> KnotStream<'a> {
+    /// The knots of a run with neural delay `d`: the pulse's sample times (and, with a delay,
+    /// those `+ d` and `delayed_pts + d`), the `outputs` and the `extra` breakpoints.
+    fn new(pulse: &'a Pulse, d: f64, delayed_pts: &'a [f64; 2], outputs: &'a [f64], extra: &'a [f64]) -> Self {
+        let none: &[f64] = &[];
+        KnotStream {
+            lists: [
+                (if d > 0.0 { &pulse.time_s } else { none }, d),
+                (if d > 0.0 { delayed_pts } else { none }, d),
+                (&pulse.time_s, 0.0),
+                (outputs, 0.0),
+                (extra, 0.0),
+            ],
+            idx: [0; 5],
         }
-    };
-    record(&mut oi, t_start, &y, &mut out_t);
+    }
+}
 
-    let mut cursor = 0usize;
-    let mut switches = 0u32;
-    loop {
+/// Where a run is: the state at a knot and what the next interval needs to go on exactly as an
+/// uninterrupted run would (the right-hand side's caches and records are in [`Rhs`]).
+#[derive(Clone)]
+struct Walk<const N: usize> {
+    y: Y<N>,
+    t: f64,
+    /// Contact/belt modes (bit `i`: element `i` on).
+    modes: u64,
+    /// Still exactly in the initial rest state.
+    at_rest: bool,
+    /// The right-hand side was found exactly zero at rest up to this time.
+    rest_checked_until: f64,
+    /// Located switches `+ d`, ascending, not yet passed.
+    dyn_knots: Vec<f64>,
+    switches: u32,
+}
+
+impl<const N: usize> Walk<N> {
+    /// At rest in the initial posture at the pulse's first sample, the lags holding the command
+    /// for the body at rest.
+    fn at_start(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse) -> Self {
+        let t_start = pulse.t_start();
+        let phi0 = body.phi0;
+        let zero = SVector::<f64, N>::zeros();
+        let u0 = if !ctl.active { zero } else { ctl.command(t_start, &Trig::of(&phi0), &phi0, &zero, ctl.perceived(t_start, pulse.at(t_start), pulse)) };
+        Walk {
+            y: Y { phi: phi0, w: zero, x1: u0, x2: u0 },
+            t: t_start,
+            modes: body.modes_of(t_start, &phi0, &zero),
+            at_rest: true,
+            rest_checked_until: f64::NAN,
+            dyn_knots: Vec::new(),
+            switches: 0,
+        }
+    }
+}
+
+/// How [`walk`] ends at `t_end`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum End {
+    /// Exactly at `t_end` (a run's last output time), even where a knot within 1e-12 s of it
+    /// was taken instead of it.
+    OnTime,
+    /// At the last knot within 1e-12 s of `t_end`, as an uninterrupted run passes there.
+    OnKnot,
+}
+
+/// Integrate `w` from its time over `knots` to `t_end` (as `end` says), calling
+/// `reached(b, &y)` at every knot `b` reached (those skipped at rest included). Returns `false`
+/// when the run gives up after more than `opts.max_switches` switches (the angles are then NaN).
+fn walk<const N: usize>(
+    rhs: &mut Rhs<'_, N>,
+    knots: &mut KnotStream<'_>,
+    w: &mut Walk<N>,
+    t_end: f64,
+    end: End,
+    opts: &SimOptions,
+    mut reached: impl FnMut(f64, &Y<N>),
+) -> bool {
+    if opts.max_switches.is_some_and(|m| w.switches > m) {
+        return false;
+    }
+    let (body, ctl, pulse) = (rhs.body, rhs.ctl, rhs.pulse);
+    let d = ctl.delay_s;
+    let h_max = step_bound(ctl, opts);
+    let tp = ctl.schedule.tp_s;
+    let trig0 = rhs.trig0;
+    let zero = SVector::<f64, N>::zeros();
+    let n_el = body.elements();
+    let (mut y, mut modes, mut at_rest, mut rest_checked_until, mut t) = (w.y, w.modes, w.at_rest, w.rest_checked_until, w.t);
+    let mut cursor = pulse.time_s.partition_point(|&x| x <= t).saturating_sub(1);
+    let finished = 'run: loop {
         // Next knot: the earlier of the static and the dynamic lists.
         let bs = knots.next_after(t);
-        while dyn_knots.first().is_some_and(|&x| x <= t + 1e-12) {
-            dyn_knots.remove(0);
+        while w.dyn_knots.first().is_some_and(|&x| x <= t + 1e-12) {
+            w.dyn_knots.remove(0);
         }
-        let bd = dyn_knots.first().copied().unwrap_or(f64::INFINITY);
-        let b = if bd < bs - 1e-12 { bd } else { bs.min(t_end) };
-        if b.partial_cmp(&t) != Some(std::cmp::Ordering::Greater) || t >= t_end {
-            break;
+        let bd = w.dyn_knots.first().copied().unwrap_or(f64::INFINITY);
+        let b = match end {
+            _ if bd < bs - 1e-12 => bd,
+            End::OnTime => bs.min(t_end),
+            End::OnKnot => bs,
+        };
+        let past_end = match end {
+            End::OnTime => t >= t_end,
+            End::OnKnot => t > t_end + 1e-12 || b > t_end + 1e-12,
+        };
+        if b.partial_cmp(&t) != Some(std::cmp::Ordering::Greater) || past_end {
+            break 'run true;
         }
-        let b_is_switch = (b - sch.tp_s).abs() <= 1e-12;
+        let b_is_switch = (b - tp).abs() <= 1e-12;
         // Input linear on [t, b].
         let (a0, slope) = pulse.segment_on(t, b, &mut cursor);
         let t_int = t;
@@ -339,19 +393,18 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
             // f(t) equals the previous interval's f(b-) (the inputs are continuous) unless the
             // perceived disturbance jumps at t (t = tp).
             let z = |f: &Y<N>| f.phi.iter().chain(f.w.iter()).chain(f.x1.iter()).chain(f.x2.iter()).all(|&v| v == 0.0);
-            let f0_zero = if rest_checked_until == t && (t - sch.tp_s).abs() > 1e-12 { true } else { z(&rhs.eval(t, ah(t), &y, modes)) };
+            let f0_zero = if rest_checked_until == t && (t - tp).abs() > 1e-12 { true } else { z(&rhs.eval(t, ah(t), &y, modes)) };
             let bl = b.next_down();
             let f1 = rhs.eval(bl, ah(bl), &y, modes);
-            let tr0 = trig0;
             let consistent = (0..n_el).all(|i| {
                 let on = modes & (1 << i) != 0;
-                [t, bl].iter().all(|&x| (body.switching(i, x, &tr0, &zero) > 0.0) == on)
+                [t, bl].iter().all(|&x| (body.switching(i, x, &trig0, &zero) > 0.0) == on)
             });
             if consistent && f0_zero && z(&f1) {
                 t = b;
                 rest_checked_until = b;
                 rhs.hist.rest_until = t;
-                record(&mut oi, b, &y, &mut out_t);
+                reached(b, &y);
                 continue;
             }
             at_rest = false;
@@ -376,7 +429,7 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
                 } else {
                     ta + hh
                 };
-                let (yn, k) = step(&mut rhs, &ah, &y, ta, hh, tb_eval, modes);
+                let (yn, k) = step(rhs, &ah, &y, ta, hh, tb_eval, modes);
                 // Switches inside the step?
                 let mut first: Option<(f64, usize)> = None;
                 if n_el > 0 {
@@ -392,22 +445,19 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
                     }
                 }
                 if let Some((th, i)) = first {
-                    switches += 1;
-                    if opts.max_switches.is_some_and(|m| switches > m) {
-                        while oi < out_times.len() {
-                            out_phi[oi] = SVector::repeat(f64::NAN);
-                            oi += 1;
-                        }
-                        return;
+                    w.switches += 1;
+                    if opts.max_switches.is_some_and(|m| w.switches > m) {
+                        y.phi = SVector::repeat(f64::NAN);
+                        break 'run false;
                     }
                     let hs = th * hh;
                     let te = ta + hs;
-                    let (ys, ks) = step(&mut rhs, &ah, &y, ta, hs, te, modes);
+                    let (ys, ks) = step(rhs, &ah, &y, ta, hs, te, modes);
                     if d > 0.0 {
                         push_rec(&mut rhs.hist, ta, hs, &y, &ks);
                         let tk = te + d;
-                        let pos = dyn_knots.partition_point(|&x| x < tk);
-                        dyn_knots.insert(pos, tk);
+                        let pos = w.dyn_knots.partition_point(|&x| x < tk);
+                        w.dyn_knots.insert(pos, tk);
                     }
                     y = ys;
                     t = te;
@@ -422,16 +472,51 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
             }
             break;
         }
-        record(&mut oi, b, &y, &mut out_t);
-    }
-    // Output times beyond the last knot (none in practice) keep the last state.
-    while oi < out_times.len() {
-        out_phi[oi] = y.phi;
-        if let Some(r) = out_w.as_deref_mut() {
-            r[oi] = y.w;
+        reached(b, &y);
+    };
+    (w.y, w.modes, w.at_rest, w.rest_checked_until, w.t) = (y, modes, at_rest, rest_checked_until, t);
+    finished
+}
+
+/// Run the extended model from rest at the pulse's first sample; writes the absolute angles
+/// (and the belt tension) at `out_times` (ascending).
+pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, out_times: &[f64], opts: &SimOptions, out: ExtOut<'_, N>) {
+    let ExtOut { phi: out_phi, tension_n: mut out_t, rates: mut out_w } = out;
+    let t_start = pulse.t_start();
+    let t_end = out_times.last().copied().unwrap_or(t_start).max(t_start);
+    let d = ctl.delay_s;
+    let extra = static_knots(body, ctl, pulse);
+    let delayed_pts = [t_start, ctl.schedule.tp_s];
+    let mut knots = KnotStream::new(pulse, d, &delayed_pts, out_times, &extra);
+    let cap = if d > 0.0 { ((t_end - t_start) / step_bound(ctl, opts)) as usize + 3 * pulse.time_s.len() + 16 } else { 0 };
+    let mut rhs = Rhs::new(body, ctl, pulse, Vec::with_capacity(cap));
+    let mut w = Walk::at_start(body, ctl, pulse);
+    let mut oi = 0;
+    let mut record = |b: f64, y: &Y<N>| {
+        while oi < out_times.len() && out_times[oi] <= b + 1e-12 {
+            out_phi[oi] = y.phi;
+            if let Some(r) = out_w.as_deref_mut() {
+                r[oi] = y.w;
+            }
+            if let Some(tt) = out_t.as_deref_mut() {
+                tt[oi] = body.belt_tension(out_times[oi].max(t_start), &y.phi, &y.w);
+            }
+            oi += 1;
         }
-        if let Some(tt) = out_t.as_deref_mut() {
-            tt[oi] = body.belt_tension(t, &y.phi, &y.w);
+    };
+    record(t_start, &w.y);
+    let finished = walk(&mut rhs, &mut knots, &mut w, t_end, End::OnTime, opts, &mut record);
+    // Output times beyond the last knot (none in practice) keep the last state; after giving
+    // up, NaN.
+    while oi < out_times.len() {
+        out_phi[oi] = if finished { w.y.phi } else { SVector::repeat(f64::NAN) };
+        if finished {
+            if let Some(r) = out_w.as_deref_mut() {
+                r[oi] = w.y.w;
+            }
+            if let Some(tt) = out_t.as_deref_mut() {
+                tt[oi] = body.belt_tension(w.t, &w.y.phi, &w.y.w);
+            }
         }
         oi += 1;
     }
