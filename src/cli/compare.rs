@@ -1,8 +1,9 @@
 //! `occufit compare <dataset> [--candidates ladder | --models A.json,B.json] [--out DIR]`: fit
 //! every candidate structure to every trial and let the data choose (`compare`).
 
+use super::flags::{RunFlags, SearchFlags};
 use crate::compare::{run_compare, Candidates, CompareFile, CompareOptions};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use std::path::PathBuf;
 
 /// Which built-in candidate set.
@@ -27,30 +28,12 @@ pub struct Args {
     /// Output folder (default: fits/<dataset folder name>/compare/)
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Fit window after onset in s (default: 1.0 braking / sled_frontal, 2.0 otherwise)
-    #[arg(long)]
-    pub window_s: Option<f64>,
-    /// Random seed of the global searches
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Scale every candidate to each trial's subject (mass_kg, height_cm in dataset.json)
-    #[arg(long)]
-    pub scale_by_subject: bool,
-    /// Worker threads (default: all cores); results do not depend on it
-    #[arg(long)]
-    pub threads: Option<usize>,
-    /// Refit trials whose fits are up to date
-    #[arg(long)]
-    pub force: bool,
-    /// Fit only shard K of N of the trials, every candidate (K/N, 1-based; then `--merge`)
-    #[arg(long, value_name = "K/N")]
-    pub shard: Option<crate::fit::Shard>,
-    /// Fit nothing: build compare.json and compare.csv from the shards' fit files
-    #[arg(long, conflicts_with_all = ["shard", "force"])]
-    pub merge: bool,
-    /// No progress output
-    #[arg(long, short)]
-    pub quiet: bool,
+    /// The search of every candidate's fits
+    #[command(flatten)]
+    pub search: SearchFlags,
+    /// The run
+    #[command(flatten)]
+    pub run: RunFlags,
 }
 
 /// A plain-text table of the comparison.
@@ -91,10 +74,8 @@ pub fn table_text(f: &CompareFile) -> String {
 /// fits, and I/O errors.
 pub fn run(args: Args) -> Result<()> {
     let ds = crate::data::load_dataset(&args.dataset)?;
-    if let Some(w) = args.window_s {
-        if !(w.is_finite() && w > 0.0) {
-            return Err(Error::Invalid(format!("--window-s {w}; expected a positive number of seconds")));
-        }
+    if let Some(w) = args.search.window_s {
+        super::flags::check_window(w)?;
     }
     let out_dir = args.out.clone().unwrap_or_else(|| crate::fit::default_fits_dir(&args.dataset).join("compare"));
     let candidates = match (&args.models, args.candidates) {
@@ -104,16 +85,15 @@ pub fn run(args: Args) -> Result<()> {
     let opts = CompareOptions {
         out_dir: out_dir.clone(),
         candidates,
-        seed: args.seed,
-        window_s: args.window_s,
-        scale_by_subject: args.scale_by_subject,
-        threads: args.threads,
-        force: args.force,
-        shard: args.shard,
-        merge: args.merge,
+        fit: args.search.fit_options(),
+        scale_by_subject: args.search.scale_by_subject,
+        threads: args.run.threads,
+        force: args.run.force,
+        shard: args.run.shard,
+        merge: args.run.merge,
     };
     let start = std::time::Instant::now();
-    match run_compare(&ds, &opts, &super::progress::Stderr::new(args.quiet))? {
+    match run_compare(&ds, &opts, &super::progress::Stderr::new(args.run.quiet))? {
         Some(f) => {
             eprint!("{}", table_text(&f));
             eprintln!(

@@ -36,15 +36,6 @@ pub struct Args {
     pub quiet: bool,
 }
 
-/// A positive, finite window.
-pub fn check_window(w: f64) -> Result<f64> {
-    if w.is_finite() && w > 0.0 {
-        Ok(w)
-    } else {
-        Err(Error::Invalid(format!("--window-s {w}; expected a positive number of seconds")))
-    }
-}
-
 /// Load the dataset and write the corridors of every angle channel, over `--from-s` to the window
 /// end (s from onset), as CSV (pointwise) or JSON (arc-length) to `--out` or standard output.
 ///
@@ -52,7 +43,7 @@ pub fn check_window(w: f64) -> Result<f64> {
 /// window end (`Error::Invalid`); an I/O error writing the output.
 pub fn run(args: Args) -> Result<()> {
     let ds = crate::data::load_dataset(&args.dataset)?;
-    let window = check_window(args.window_s.unwrap_or(ds.maneuver.default_window_s()))?;
+    let window = super::flags::check_window(args.window_s.unwrap_or(ds.maneuver.default_window_s()))?;
     if !(args.from_s.is_finite() && args.from_s < window) {
         return Err(Error::Invalid(format!("--from-s {}; expected a number of seconds below the window end {window}", args.from_s)));
     }

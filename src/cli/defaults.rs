@@ -79,7 +79,7 @@ pub fn table_text(f: &DefaultsFile) -> String {
 pub fn run(args: Args) -> Result<()> {
     let ds = crate::data::load_dataset(&args.dataset)?;
     if let Some(w) = args.window_s {
-        super::corridor::check_window(w)?;
+        super::flags::check_window(w)?;
     }
     let mut settings = FitSettings { seed: args.seed, ..FitSettings::default() };
     let (structure, chosen_fits) = match (&args.compare, &args.model) {

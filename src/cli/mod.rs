@@ -6,6 +6,7 @@ pub mod compare;
 pub mod corridor;
 pub mod defaults;
 pub mod fit;
+pub mod flags;
 pub mod fmu;
 pub mod import;
 pub mod model;

@@ -33,7 +33,7 @@ pub struct Args {
 /// Errors: the dataset's and the fits' input errors, and an invalid `--window-s`.
 pub fn run(args: Args) -> Result<()> {
     let ds = crate::data::load_dataset(&args.dataset)?;
-    let window = super::corridor::check_window(args.window_s.unwrap_or(ds.maneuver.default_window_s()))?;
+    let window = super::flags::check_window(args.window_s.unwrap_or(ds.maneuver.default_window_s()))?;
     let dir = args.fits.clone().unwrap_or_else(|| default_fits_dir(&args.dataset));
     let planes = ds.maneuver.planes();
     let mut text = String::new();

@@ -14,7 +14,8 @@ pub mod ladder;
 
 use crate::data::{preprocess, Dataset};
 use crate::error::{Error, Result};
-use crate::fit::{fit_dataset, settings_from_template, FitSettings, RunOptions, Shard, TrialFit};
+use crate::fit::settings::{fit_settings, FitOptions};
+use crate::fit::{fit_dataset, FitSettings, RunOptions, Shard, TrialFit};
 use crate::modelfile::ModelFile;
 use crate::observe::Observer;
 use crate::rating::rate;
@@ -65,10 +66,8 @@ pub struct CompareOptions {
     pub out_dir: PathBuf,
     /// The candidates.
     pub candidates: Candidates,
-    /// Seed of the fits' global searches.
-    pub seed: u64,
-    /// Fit window after onset, s (`None`: the maneuver's default).
-    pub window_s: Option<f64>,
+    /// The fits' window, seed and search effort (as `occufit fit`'s).
+    pub fit: FitOptions,
     /// Scale each candidate's template to the trial's subject.
     pub scale_by_subject: bool,
     /// Worker threads (`None`: all cores).
@@ -312,8 +311,8 @@ pub fn run_compare(ds: &Dataset, opts: &CompareOptions, obs: &dyn Observer) -> R
     for c in cands {
         let tfile = tdir.join(format!("{}.json", c.name));
         crate::io::write_json_atomic(&tfile, &c.template)?;
-        let mut settings = FitSettings { window_s: opts.window_s, seed: opts.seed, scale_by_subject: opts.scale_by_subject, ..FitSettings::default() };
-        settings_from_template(&c.template, &tfile, &mut settings)?;
+        let mut settings = fit_settings(&opts.fit, Some((&c.template, &tfile)))?;
+        settings.scale_by_subject = opts.scale_by_subject;
         settings.warm_from = prev.clone();
         let dir = opts.out_dir.join(&c.name);
         let run = RunOptions {
