@@ -54,7 +54,7 @@ fn defaults_file_structure_models_validate_and_simulate() {
     // No fits were there: the dataset was fitted first.
     assert!(fits.join("S1.json").is_file() && fits.join("summary.csv").is_file());
     assert_eq!(f.window_s, 1.0);
-    assert_eq!(f.sets.len(), 6);
+    assert_eq!(f.sets.len(), 9, "three sets per type");
     let mut seen = Vec::new();
     for s in &f.sets {
         seen.push((s.kind, s.method.clone()));
@@ -84,13 +84,27 @@ fn defaults_file_structure_models_validate_and_simulate() {
             assert_eq!(s.trials.len(), 2, "6 trials: 2 per type");
             assert!(s.trials.iter().all(|id| f.types[0].types.type_of(id) == Some(s.kind)));
             assert!((m.controller.reaction_time_s - s.parameters[8].value).abs() < 1e-12);
+        } else if s.method == "fit-medoid" {
+            // One volunteer of the type, its own fitted gains and reaction time on the template.
+            assert_eq!(s.trials.len(), 1);
+            assert_eq!(f.types[0].types.type_of(&s.trials[0]), Some(s.kind));
+            let own = ModelFile::load(&fits.join(format!("{}.json", s.trials[0]))).unwrap();
+            assert_eq!(m.controller.gains, own.controller.gains);
+            assert_eq!(m.controller.reaction_time_s, own.controller.reaction_time_s);
+            // The nearest of the type's fits: every candidate's distance is at least its own.
+            let fb = m.fit.as_ref().unwrap();
+            let d = fb["distance"].as_f64().unwrap();
+            let cands = fb["candidates"].as_array().unwrap();
+            assert_eq!(cands.len(), 2, "6 trials: 2 per type");
+            assert!(cands.iter().all(|c| c["distance"].as_f64().unwrap() >= d), "{cands:?}");
+            assert!(cands.iter().any(|c| c["trial"] == s.trials[0].as_str() && c["distance"].as_f64() == Some(d)));
         } else {
             assert!(m.fit.is_some());
         }
     }
     use OccupantType::*;
     for k in [Slack, Average, Tense] {
-        for meth in ["corridor-fit", "fit-summary"] {
+        for meth in ["corridor-fit", "fit-summary", "fit-medoid"] {
             assert!(seen.contains(&(k, meth.to_string())), "{k} {meth}");
         }
     }
@@ -108,7 +122,7 @@ fn defaults_file_structure_models_validate_and_simulate() {
     let out = dir.path().join("defaults.json");
     occufit::io::write_json_atomic(&out, &f).unwrap();
     let back = DefaultsFile::load(&out).unwrap();
-    assert_eq!(back.sets.len(), 6);
+    assert_eq!(back.sets.len(), 9);
     // A broken model inside is reported with its set.
     let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     v["sets"][3]["model"]["segments"][0]["mass_kg"] = serde_json::json!(-1.0);

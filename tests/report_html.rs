@@ -106,7 +106,7 @@ fn report_is_self_contained_and_json_matches_fit_files() {
             assert!(html.contains(&format!("{v:.dgt$}")), "{id} {}", p["name"]);
         }
     }
-    assert_eq!(json["default_sets"].as_array().unwrap().len(), 6);
+    assert_eq!(json["default_sets"].as_array().unwrap().len(), 9, "three sets per type");
     assert_eq!(json["default_sets"][0]["inside_band_fraction"], serde_json::to_value(d.sets[0].inside_band_fraction).unwrap());
     assert_eq!(json["types"][0]["representatives"]["slack"], "S1");
     assert_eq!(json["reading"]["trials"].as_array().unwrap().len(), 6);

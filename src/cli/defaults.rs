@@ -1,5 +1,5 @@
 //! `occufit defaults <dataset> [--fits DIR] [--out defaults.json] [--bounds extremes|quantile]
-//! [--window-s W] [--seed N]`: default gain sets per occupant type, made two ways
+//! [--window-s W] [--seed N]`: default gain sets per occupant type, made three ways
 //! (`population::defaults`). A table of the sets goes to standard error.
 
 use crate::error::Result;

@@ -2,7 +2,7 @@
 //! volunteers of one's own.
 //!
 //! For every plane of the maneuver and every type (slack, average, tense; see
-//! [`crate::population::types`]) two sets are made:
+//! [`crate::population::types`]) three sets are made:
 //! - `corridor-fit`: the model fitted, with the machinery of `occufit fit` ([`fit_job`]), to the
 //!   type's corridor curve (slack: the 84 % curve, average: the median, tense: the 16 % curve,
 //!   all channels together; in a plane whose load pushes toward negative angles, 16 % and 84 %
@@ -10,7 +10,12 @@
 //!   trial whose angle channels are the corridor curves and whose acceleration is that pulse.
 //! - `fit-summary`: the robust summary of the individual fits of the trials of that type: per
 //!   parameter the median of ln(value) (gains and the reaction time alike), with the quartiles
-//!   and the interquartile range in ln space; the model gets exp(median).
+//!   and the interquartile range in ln space; the model gets exp(median). Medians of correlated
+//!   parameters need not make a motion like any of the volunteers' (on the shipped mismatched
+//!   braking series with the `seat` structure its head rates 0.43-0.63), so a third set is made:
+//! - `fit-medoid`: the type's most representative volunteer, the individual fit of the type whose
+//!   response under the representative pulse is nearest the type's target curve
+//!   ([`MEDOID_RULE`]): one person's parameters, which belong together.
 //!
 //! Each set is rated against its target curve over `[0, window]` (ISO/TS 18571 per channel) and
 //! by the share of the window's corridor samples where its response lies in the 16-84 % band.
@@ -32,6 +37,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// How the `fit-medoid` set's volunteer is chosen, as written into its model's `fit` block.
+pub const MEDOID_RULE: &str = "among the individual fits of the type, the one whose response under the representative pulse (its gains, reaction time and free parameters on the sets' structure) has the smallest distance to the type's target curve over [0, window]: the mean over the channels of the RMS difference divided by the target's largest |value| (the earlier trial on a tie)";
 
 /// What [`PlaneBasis::rate`] gives: ISO/TS 18571 ratings per channel, the inside-band fraction
 /// over all channels, and per channel.
@@ -144,7 +152,7 @@ pub struct DefaultSet {
     /// The occupant type the set stands for (serialised as `type`).
     #[serde(rename = "type")]
     pub kind: OccupantType,
-    /// `corridor-fit` or `fit-summary`.
+    /// `corridor-fit`, `fit-summary` or `fit-medoid`.
     pub method: String,
     /// The plane of the set's model.
     pub plane: Plane,
@@ -160,7 +168,7 @@ pub struct DefaultSet {
     pub inside_band_fraction: f64,
     /// The same share per channel.
     pub inside_band_fraction_per_channel: BTreeMap<String, f64>,
-    /// fit-summary: the trials summarised; corridor-fit: empty.
+    /// fit-summary: the trials summarised; fit-medoid: the trial chosen; corridor-fit: empty.
     pub trials: Vec<String>,
     /// fit-summary: the robust summary of every parameter; corridor-fit: empty.
     pub parameters: Vec<ParameterSummary>,
@@ -452,6 +460,32 @@ impl PlaneBasis {
         Ok(Response { time_s: tr.time_s, channels: tr.columns.into_iter().zip(tr.angles_deg).collect() })
     }
 
+    /// The distance of [`MEDOID_RULE`] between a response and the corridor curve `p` over the
+    /// window: the mean over the channels of the RMS difference (samples where the curve is
+    /// known) divided by the curve's largest |value|; channels without a known sample or with a
+    /// zero curve left out (NaN when none is left).
+    pub fn distance_to_target(&self, resp: &Response, p: f64) -> Result<f64> {
+        let r = self.window_idx();
+        let (mut sum, mut n) = (0.0, 0usize);
+        for c in &self.corridors {
+            let y = resp.channels.get(&c.channel).ok_or_else(|| Error::Invalid(format!("the response has no channel `{}`", c.channel)))?;
+            let target = corridor_curve(c, p);
+            let (mut sq, mut k, mut peak) = (0.0, 0usize, 0.0f64);
+            for i in r.clone() {
+                if let Some(v) = target[i] {
+                    sq += (y[i] - v) * (y[i] - v);
+                    k += 1;
+                    peak = peak.max(v.abs());
+                }
+            }
+            if k > 0 && peak > 0.0 {
+                sum += (sq / k as f64).sqrt() / peak;
+                n += 1;
+            }
+        }
+        Ok(if n > 0 { sum / n as f64 } else { f64::NAN })
+    }
+
     /// ISO/TS 18571 ratings against the corridor curve `p` and the inside-band fractions.
     pub fn rate(&self, resp: &Response, p: f64) -> Result<SetRatings> {
         let r = self.window_idx();
@@ -524,7 +558,8 @@ fn model_json(m: &ModelFile) -> Result<serde_json::Value> {
     serde_json::to_value(m).map_err(|e| Error::Invalid(e.to_string()))
 }
 
-/// Make the default sets of `ds`: for each plane and type a corridor fit and a fit summary.
+/// Make the default sets of `ds`: for each plane and type a corridor fit, a fit summary and the
+/// fit medoid.
 /// When `fits_dir` holds no fit of the dataset, `occufit fit` is run into it first.
 pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -> Result<DefaultsFile> {
     let mut fits_by_plane = Vec::new();
@@ -628,14 +663,19 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                     summarize_ln(name, &vals)?
                 });
             }
-            let values: Vec<f64> = params.iter().map(|p| p.value).collect();
-            let mut model = if layout.has_free() {
-                crate::fit::free::with_values(&model_json(&template)?, layout.free(), &layout.free_values(&values))
-                    .map_err(|e| Error::Invalid(format!("the {} type's median free parameters make no valid model: {e}", kind.as_str())))?
-            } else {
-                template.clone()
+            // The sets' structure with the given values of the layout's parameters.
+            let model_with = |values: &[f64], what: &str| -> Result<ModelFile> {
+                let mut model = if layout.has_free() {
+                    crate::fit::free::with_values(&model_json(&template)?, layout.free(), &layout.free_values(values))
+                        .map_err(|e| Error::Invalid(format!("the {} type's {what} free parameters make no valid model: {e}", kind.as_str())))?
+                } else {
+                    template.clone()
+                };
+                layout.apply(values, &mut model);
+                Ok(model)
             };
-            layout.apply(&values, &mut model);
+            let values: Vec<f64> = params.iter().map(|p| p.value).collect();
+            let mut model = model_with(&values, "median")?;
             let ids: Vec<String> = members.iter().map(|f| f.record.trial_id.clone()).collect();
             model.fit = Some(serde_json::json!({
                 "method": "fit-summary",
@@ -645,7 +685,34 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                 "trials": ids,
                 "parameters": params,
             }));
-            specs.push(SetSpec { kind, method: "fit-summary", model, p, trials: ids, parameters: params });
+            specs.push(SetSpec { kind, method: "fit-summary", model, p, trials: ids.clone(), parameters: params });
+            // The type's most representative volunteer ([`MEDOID_RULE`]), the members in parallel.
+            let distances = member_values
+                .par_iter()
+                .map(|v| {
+                    let m = model_with(v, "member fit's")?;
+                    basis.distance_to_target(&basis.respond(&m)?, p)
+                })
+                .collect::<Result<Vec<f64>>>()?;
+            let mut best: Option<(usize, f64)> = None;
+            for (i, &d) in distances.iter().enumerate() {
+                if d.is_finite() && best.is_none_or(|(_, b)| d < b) {
+                    best = Some((i, d));
+                }
+            }
+            if let Some((i, d)) = best {
+                let mut model = model_with(&member_values[i], "member fit's")?;
+                model.fit = Some(serde_json::json!({
+                    "method": "fit-medoid",
+                    "selection": MEDOID_RULE,
+                    "dataset": ds.name,
+                    "type": kind.as_str(),
+                    "trial": ids[i],
+                    "distance": d,
+                    "candidates": ids.iter().zip(&distances).map(|(id, d)| serde_json::json!({"trial": id, "distance": d})).collect::<Vec<_>>(),
+                }));
+                specs.push(SetSpec { kind, method: "fit-medoid", model, p, trials: vec![ids[i].clone()], parameters: Vec::new() });
+            }
         }
         // (c) every set simulated once under the representative pulse and rated, in parallel
         // (results in the order above).
@@ -654,7 +721,7 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
             .map(|s| {
                 let set = basis.default_set(s.kind, s.method, plane, &s.model, s.p, s.trials, s.parameters);
                 if s.method == "fit-summary" {
-                    obs.item_done(&format!("{} ({}) fit summary done", s.kind.as_str(), plane.as_str()));
+                    obs.item_done(&format!("{} ({}) fit summary and medoid done", s.kind.as_str(), plane.as_str()));
                 }
                 set
             })

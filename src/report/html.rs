@@ -92,7 +92,7 @@ pub struct SetReport {
     /// The occupant type the set stands for (serialised as `type`).
     #[serde(rename = "type")]
     pub kind: OccupantType,
-    /// `corridor-fit` or `fit-summary`.
+    /// `corridor-fit`, `fit-summary` or `fit-medoid`.
     pub method: String,
     /// Plane of the set.
     pub plane: Plane,
@@ -419,8 +419,13 @@ fn corridor_plot(data: &ReportData, ci: usize) -> Result<String> {
     for s in &data.default_sets {
         let Some(y) = s.response.channels.get(&ch.channel) else { continue };
         let pts = s.response.time_s.iter().copied().zip(y.iter().copied()).collect();
-        let dashed = s.method == "fit-summary";
-        p.lines.push(Line { points: pts, color: type_color(s.kind), width: 2, dashed, label: Some(format!("{} {}", s.kind, s.method)) });
+        // Corridor fit solid, fit summary dashed, the medoid volunteer thin.
+        let (dashed, width) = match s.method.as_str() {
+            "fit-summary" => (true, 2),
+            "fit-medoid" => (false, 1),
+            _ => (false, 2),
+        };
+        p.lines.push(Line { points: pts, color: type_color(s.kind), width, dashed, label: Some(format!("{} {}", s.kind, s.method)) });
     }
     p.x_range = Some((c.time_s[0], *c.time_s.last().unwrap()));
     render(&p)
@@ -502,7 +507,7 @@ pub fn to_html(data: &ReportData) -> Result<String> {
 
     // Corridors.
     h.push_str("<h2 id=\"corridors\">Corridors and default sets</h2>\n");
-    h.push_str("<p class=\"note\">Pointwise corridors of all trials aligned at onset: light band the full range, dark band the 16-84 % quantiles, black line the median (quantiles only where at least 3 trials have a sample). Coloured lines: the default sets' responses to the representative pulse (solid: fitted to the type's corridor curve; dashed: median of the individual fits of that type). Slack red, average green, tense blue.</p>\n");
+    h.push_str("<p class=\"note\">Pointwise corridors of all trials aligned at onset: light band the full range, dark band the 16-84 % quantiles, black line the median (quantiles only where at least 3 trials have a sample). Coloured lines: the default sets' responses to the representative pulse (solid: fitted to the type's corridor curve; dashed: median of the individual fits of that type; thin: the type's most representative volunteer, the individual fit nearest the type's corridor curve). Slack red, average green, tense blue.</p>\n");
     for ci in 0..data.corridors.channels.len() {
         h.push_str(&corridor_plot(data, ci)?);
         h.push('\n');
