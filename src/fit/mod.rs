@@ -352,8 +352,8 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
             v.iter().enumerate().map(|(i, &x)| problem.space.unit(i, x).clamp(0.0, 1.0)).collect()
         })
         .collect();
-    let opt =
-        optimize::optimize_warm(&problem, &settings.optimizer, seed, &warm).map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
+    let (opt, stand_in) =
+        optimize::optimize_dense(&problem, &settings.optimizer, seed, &warm).map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
     let ident = identify::identify(&problem, &opt.unit, &names);
     let values = problem.space.values(&opt.unit);
     let ev = problem.evaluate_values(&values);
@@ -408,10 +408,10 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
         information: Some(identify::information_criteria(&ev.residuals_deg, problem.space.dim())),
         interval_method: identify::INTERVAL_METHOD.into(),
         identified_rule: identify::IDENTIFIED_RULE.into(),
-        n_simulations: problem.evaluations(),
+        n_simulations: problem.evaluations() + stand_in.map_or(0, |s| s.simulations),
         wall_time_s: start.elapsed().as_secs_f64(),
         optimizer: *o,
-        optimizer_description: optimize::describe(o, problem.has_profile() && job.warm.is_empty()),
+        optimizer_description: optimize::describe_dense(o, problem.has_profile() && job.warm.is_empty(), stand_in),
         bounds: settings.bounds,
         seed: settings.seed,
         hash: job.hash.clone(),

@@ -13,7 +13,7 @@
 //! distinct particles, with any warm starts, are polished by the same Levenberg-Marquardt
 //! ([`optimize_local`]).
 
-use super::problem::{TrialProblem, FINE_GRID_DESCRIPTION, INNER_GRID_DESCRIPTION};
+use super::problem::{TrialProblem, FINE_GRID_DESCRIPTION, INNER_GRID_DESCRIPTION, SEARCH_DT_S};
 use argmin::core::{CostFunction, Error as ArgminError, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 use argmin::solver::particleswarm::ParticleSwarm;
@@ -384,6 +384,51 @@ fn distinct_starts(mut cands: Vec<(f64, Vec<f64>)>, n: usize) -> Vec<Vec<f64>> {
         }
     }
     starts
+}
+
+/// [`optimize_warm`] for a densely sampled trial: the search runs on the problem's
+/// [`TrialProblem::coarsened`] stand-in, and its result is finished on every sample by the
+/// final Levenberg-Marquardt (never worse on the full cost than the stand-in's optimum).
+/// Without a stand-in, [`optimize_warm`] on the problem itself. Returns the optimum and, with a
+/// stand-in, its sample stride and number of simulations.
+pub fn optimize_dense<const N: usize>(
+    problem: &TrialProblem<N>,
+    settings: &OptimizerSettings,
+    seed: u64,
+    warm: &[Vec<f64>],
+) -> Result<(Optimum, Option<StandIn>), ArgminError> {
+    let Some(coarse) = problem.coarsened() else {
+        return Ok((optimize_warm(problem, settings, seed, warm)?, None));
+    };
+    let o = optimize_warm(&coarse, settings, seed, warm)?;
+    let lm = super::lm::LmSettings { max_iters: FINAL_LM_ITERS, fd_step: FINAL_LM_FD_STEP, rel_tol: FINAL_LM_REL_TOL };
+    let at = problem.cost_unit(&o.unit);
+    let b = super::lm::polish(problem, &o.unit, &lm);
+    let stride = problem.out_times.len().div_ceil(coarse.out_times.len().max(1));
+    Ok((if b.cost <= at { b } else { Optimum { cost: at, unit: o.unit } }, Some(StandIn { stride, simulations: coarse.evaluations() })))
+}
+
+/// The stand-in [`optimize_dense`] searched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StandIn {
+    /// Every `stride`-th sample.
+    pub stride: usize,
+    /// Its simulations.
+    pub simulations: u64,
+}
+
+/// [`describe`] plus, for a search on a stand-in, what it was.
+pub fn describe_dense(s: &OptimizerSettings, profiled: bool, stand_in: Option<StandIn>) -> String {
+    let d = describe(s, profiled);
+    match stand_in {
+        None => d,
+        Some(si) => format!(
+            "{d}; the search ran on every {}-th sample of the trial and its pulse (a stand-in at about {:.0} Hz), and its result was finished on every sample by the same Levenberg-Marquardt (at most {} Jacobians)",
+            si.stride,
+            1.0 / SEARCH_DT_S,
+            FINAL_LM_ITERS
+        ),
+    }
 }
 
 /// [`optimize`] with warm starts (unit-cube points, e.g. a simpler structure's optimum with the

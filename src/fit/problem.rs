@@ -433,7 +433,49 @@ impl<const N: usize> TrialProblem<N> {
     pub fn evaluations(&self) -> u64 {
         self.evaluations.load(Ordering::Relaxed)
     }
+
+    /// The search's stand-in for a densely sampled trial: for uniformly spaced output times at
+    /// most half of [`SEARCH_DT_S`] apart, the same problem on every `k`-th output time and
+    /// pulse sample (`k = floor(SEARCH_DT_S / dt)`; the pulse's last sample kept), with the
+    /// targets' scales and weights of the full problem, so that its cost estimates the same
+    /// RMSE-based cost. `None` for sparser or non-uniform sampling, or when a channel would keep
+    /// no sample.
+    pub fn coarsened(&self) -> Option<TrialProblem<N>> {
+        let dt = self.uniform_dt_s?;
+        let k = (SEARCH_DT_S / dt + 1e-9).floor() as usize;
+        if k < 2 {
+            return None;
+        }
+        let out_times: Vec<f64> = self.out_times.iter().step_by(k).copied().collect();
+        if out_times.len() < 3 {
+            return None;
+        }
+        let mut targets = Vec::with_capacity(self.targets.len());
+        for tg in &self.targets {
+            let (index, value_deg): (Vec<usize>, Vec<f64>) = tg.index.iter().zip(&tg.value_deg).filter(|(i, _)| *i % k == 0).map(|(i, v)| (i / k, *v)).unzip();
+            if index.is_empty() && !tg.index.is_empty() {
+                return None;
+            }
+            targets.push(Target { name: tg.name.clone(), index, value_deg, scale_deg: tg.scale_deg, weight: tg.weight });
+        }
+        let n = self.pulse.time_s.len();
+        let mut keep: Vec<usize> = (0..n).step_by(k).collect();
+        if keep.last() != Some(&(n - 1)) {
+            keep.push(n - 1);
+        }
+        let pulse = Pulse::new(keep.iter().map(|&i| self.pulse.time_s[i]).collect(), keep.iter().map(|&i| self.pulse.a_h_mps2[i]).collect()).ok()?;
+        let mut p = TrialProblem::new(self.prepared.clone(), pulse, self.onset_s, out_times, targets, self.space.clone(), self.opts);
+        p.template_json = self.template_json.clone();
+        Some(p)
+    }
 }
+
+/// Output spacing, s, at which the fit searches a densely sampled trial
+/// ([`TrialProblem::coarsened`]): 100 Hz, the shipped series' rate, resolves the occupant's
+/// motion (its content lies below 10 Hz), and the search of a 1 kHz trial costs a tenth of one
+/// on every sample (most of a search is integrating the motion up to perception, whose knots
+/// are the pulse's samples). The result is then finished on every sample.
+pub const SEARCH_DT_S: f64 = 0.01;
 
 const RAD_TO_DEG: f64 = 180.0 / std::f64::consts::PI;
 
