@@ -252,12 +252,6 @@ pub fn optimize<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerS
     Ok(best.expect("at least one start"))
 }
 
-/// Jacobians of each Levenberg-Marquardt polish of [`optimize_local`]: `polish_iterations` x 2/5,
-/// at least 5 (40 at the default).
-fn local_lm_iters(s: &OptimizerSettings) -> usize {
-    (s.polish_iterations * 2 / 5).max(5) as usize
-}
-
 /// Corner starts from `b` (outer unit coordinates): every `kp_low` (and every `kd_low`) at its
 /// lower and at its upper bound, the others as in `b`, and with several segments each `kp_low`
 /// alone at either bound.
@@ -328,12 +322,17 @@ pub fn describe(s: &OptimizerSettings, profiled: bool) -> String {
             FINAL_LM_FD_STEP
         )
     } else {
+        let (particles, iterations) = local_swarm_size(s);
+        let (short, long) = local_lm_iters(s);
         format!(
-            "argmin ParticleSwarm ({} particles, {} iterations, seeded Xoshiro256++) over the unit cube (gains in log space) for candidates; the warm starts (--warm-from) and the {} best distinct particles each polished by a bounded, re-weighted Levenberg-Marquardt (channels weighted w_c / (2 RMSE_c scale_c) at each iterate, so that its Gauss-Newton model has the gradient of the cost; forward-difference Jacobian in the unit cube, steps projected onto the bounds with an active set, accepted only when the cost falls; at most {} Jacobians), in parallel; the best is kept",
-            s.particles,
-            s.iterations,
+            "{} independent argmin ParticleSwarms ({} particles, {} iterations each, seeded Xoshiro256++) over the unit cube (gains in log space) for candidates; the warm starts (--warm-from) and each swarm's {} best distinct particles each polished briefly by a bounded, re-weighted Levenberg-Marquardt (channels weighted w_c / (2 RMSE_c scale_c) at each iterate, so that its Gauss-Newton model has the gradient of the cost; forward-difference Jacobian in the unit cube, steps projected onto the bounds with an active set, accepted only when the cost falls; at most {} Jacobians), the {} best distinct results polished on (at most {} Jacobians), in parallel; the best is kept",
+            LOCAL_SWARMS,
+            particles,
+            iterations,
             s.polish_starts,
-            local_lm_iters(s)
+            short,
+            LOCAL_KEEP,
+            long
         )
     }
 }
@@ -442,25 +441,68 @@ pub fn optimize_warm<const N: usize>(problem: &TrialProblem<N>, settings: &Optim
     }
 }
 
+/// Independent swarms of [`optimize_local`].
+pub const LOCAL_SWARMS: u64 = 8;
+
+/// Results of [`optimize_local`]'s short polish that are polished on.
+pub const LOCAL_KEEP: usize = 3;
+
+/// Per swarm of [`optimize_local`]: particles and iterations for `s` (a quarter of the particles
+/// and 3/7 of the iterations of one swarm on the profile: 16 x 15 at the default, so that the
+/// eight swarms together evaluate about as often as one 64 x 35 swarm).
+fn local_swarm_size(s: &OptimizerSettings) -> (usize, u64) {
+    ((s.particles / 4).max(4), (s.iterations * 3 / 7).max(1))
+}
+
+/// Jacobians of [`optimize_local`]'s short polish of every start and of the long polish of the
+/// best: `polish_iterations` / 10 (at least 3) and x 3/5 (at least 5): 10 and 60 at the default.
+fn local_lm_iters(s: &OptimizerSettings) -> (usize, usize) {
+    ((s.polish_iterations / 10).max(3) as usize, (s.polish_iterations * 3 / 5).max(5) as usize)
+}
+
 /// The search of problems without the profile (free extension parameters, lags, contacts, an
-/// imperfect internal model): argmin's particle swarm over the unit cube gives candidates; the
-/// warm starts and the `polish_starts` best distinct candidates are each polished by the bounded,
-/// re-weighted Levenberg-Marquardt of [`super::lm`] (in parallel, results in start order); the
-/// best is returned. The result is never worse than the best warm start.
+/// imperfect internal model). The cost of a rich structure on a body it does not match has many
+/// basins, and one swarm collapses onto one of them (on the shipped mismatched braking series
+/// with the `seat` structure the fits of seeds 0, 1 and 2 summed to 2.03, 1.78 and 2.53 with one
+/// 64 x 35 swarm and three polished starts; the best of all runs to 1.31). So: [`LOCAL_SWARMS`]
+/// independent small swarms (argmin's particle swarm over the unit cube, seeds derived from
+/// `seed`), each giving its `polish_starts` best distinct candidates; every start (the warm
+/// starts first) polished briefly by the bounded, re-weighted Levenberg-Marquardt of
+/// [`super::lm`]; the [`LOCAL_KEEP`] best distinct results polished on; the best is returned
+/// (swarms and polishes in parallel, results in start order, so the outcome does not depend on
+/// the thread count). The result is never worse than the best warm start.
 pub fn optimize_local<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerSettings, seed: u64, warm: &[Vec<f64>]) -> Result<Optimum, ArgminError> {
     let d = problem.space.dim();
     let mut starts: Vec<Vec<f64>> = warm.iter().map(|w| w.iter().map(|x| x.clamp(0.0, 1.0)).collect()).collect();
     if settings.particles > 0 && settings.iterations > 0 {
-        let rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
-        let pso = ParticleSwarm::new((vec![0.0; d], vec![1.0; d]), settings.particles).with_rng_generator(rng);
-        let res = Executor::new(UnitCost(problem), pso).configure(|s| s.max_iters(settings.iterations)).run()?;
-        starts.extend(distinct_starts(swarm_candidates(res.state()), settings.polish_starts));
+        let (particles, iterations) = local_swarm_size(settings);
+        let swarms: Vec<u64> = (0..LOCAL_SWARMS).collect();
+        let found = swarms
+            .par_iter()
+            .map(|&k| -> Result<Vec<Vec<f64>>, ArgminError> {
+                let rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed ^ k.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+                let pso = ParticleSwarm::new((vec![0.0; d], vec![1.0; d]), particles).with_rng_generator(rng);
+                let res = Executor::new(UnitCost(problem), pso).configure(|s| s.max_iters(iterations)).run()?;
+                Ok(distinct_starts(swarm_candidates(res.state()), settings.polish_starts))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        starts.extend(found.into_iter().flatten());
     }
     if starts.is_empty() {
         starts.push(vec![0.5; d]);
     }
-    let lm = super::lm::LmSettings { max_iters: local_lm_iters(settings), ..Default::default() };
-    let outs: Vec<Optimum> = starts.par_iter().map(|s| super::lm::polish(problem, s, &lm)).collect();
+    let (short, long) = local_lm_iters(settings);
+    let lm = super::lm::LmSettings { max_iters: short, ..Default::default() };
+    let mut brief: Vec<Optimum> = starts.par_iter().map(|s| super::lm::polish(problem, s, &lm)).collect();
+    brief.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+    let mut kept: Vec<Optimum> = Vec::with_capacity(LOCAL_KEEP);
+    for o in brief {
+        if kept.len() < LOCAL_KEEP && kept.iter().all(|k| dist(&k.unit, &o.unit) > DISTINCT_OPTIMA) {
+            kept.push(o);
+        }
+    }
+    let lm = super::lm::LmSettings { max_iters: long, ..Default::default() };
+    let outs: Vec<Optimum> = kept.par_iter().map(|o| super::lm::polish(problem, &o.unit, &lm)).collect();
     let mut best: Option<Optimum> = None;
     for o in outs {
         if best.as_ref().is_none_or(|x| o.cost < x.cost) {

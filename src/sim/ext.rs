@@ -14,7 +14,7 @@
 //!   right-hand side is smooth within it. After each step the switching functions
 //!   `min(delta, k delta + c delta')` (belt: `min(eps, k eps + c L')`) are checked; where one
 //!   changed sign, its root is located on the step's continuous extension (Illinois method, to
-//!   1e-13 s), the step is redone up to the root, the element's mode flips, and integration
+//!   [`LOCATE_TOL_S`] = 1e-10 s), the step is redone up to the root, the element's mode flips, and integration
 //!   goes on from there. A damped contact's force jump at its onset is thus taken exactly.
 //! - *Delay*: every accepted step is stored with its stages; the sensed state `phi(t - d)`,
 //!   `phi'(t - d)` is the step's third-order continuous extension (exact at the step ends).
