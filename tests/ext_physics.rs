@@ -60,6 +60,18 @@ fn the_backrest_stops_the_torso_going_back() {
     assert!(p0 > 1.0 && (pb - p0).abs() < 0.01 * p0, "a wall behind changes the forward peak: {pb} vs {p0} deg");
 }
 
+#[test]
+fn a_run_that_gives_up_on_switches_is_an_error_not_nan() {
+    // The rearward pulse drives the torso onto the backrest: at least one located switch.
+    let p = ramp_pulse(-0.2, 1.5, 0.01, 0.0, 0.6);
+    let mut seat = base();
+    seat.controller.feedforward = Feedforward::None;
+    seat.contacts = Some(vec![backrest(0.0)]);
+    assert!(simulate(&seat, &p, &p.time_s, &SimOptions::default()).is_ok(), "the default limit is far above a real contact's switches");
+    let e = simulate(&seat, &p, &p.time_s, &SimOptions { max_switches: Some(0), ..SimOptions::default() }).unwrap_err().to_string();
+    assert!(e.contains("more than 0 contact or belt switches") && e.contains("from t = "), "{e}");
+}
+
 fn belt(slack: f64) -> Belt {
     Belt {
         segment: SegmentRef::Name("torso".into()),

@@ -105,6 +105,11 @@ pub struct Prediction {
     pub trials: Vec<(String, f64)>,
     /// Mean of those costs.
     pub mean_cost: f64,
+    /// Other trials of the subject on which the fitted model gives no finite motion (a contact
+    /// chattering under that pulse, see `SimOptions::max_switches`): left out of the mean, and
+    /// named here with the reason.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub failed: Vec<(String, String)>,
 }
 
 /// One trial under one candidate.
@@ -522,14 +527,17 @@ fn candidate_entry(ds: &Dataset, plane: Plane, c: &Candidate, fits: &[TrialFit],
             let prediction = match &trial.subject.id {
                 Some(sid) => {
                     let mut preds = Vec::new();
+                    let mut failed = Vec::new();
                     for other in ds.trials.iter().filter(|t| t.id != trial.id && t.subject.id.as_deref() == Some(sid.as_str())) {
                         let Some(of) = by_id.get(other.id.as_str()) else { continue };
-                        let wo = simulate_window(other, plane, &f.model, of.record.onset_s, of.record.window_s)?;
-                        preds.push((other.id.clone(), window_cost(&wo)));
+                        match simulate_window(other, plane, &f.model, of.record.onset_s, of.record.window_s) {
+                            Ok(wo) => preds.push((other.id.clone(), window_cost(&wo))),
+                            Err(e) => failed.push((other.id.clone(), e.to_string())),
+                        }
                     }
                     (!preds.is_empty()).then(|| {
                         let mean = preds.iter().map(|p| p.1).sum::<f64>() / preds.len() as f64;
-                        Prediction { trials: preds, mean_cost: mean }
+                        Prediction { trials: preds, mean_cost: mean, failed }
                     })
                 }
                 None => None,

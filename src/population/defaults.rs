@@ -691,7 +691,12 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                 .par_iter()
                 .map(|v| {
                     let m = model_with(v, "member fit's")?;
-                    basis.distance_to_target(&basis.respond(&m)?, p)
+                    // A member whose model gives no finite motion under the representative pulse
+                    // (a contact chattering) is not a candidate: NaN, skipped below.
+                    match basis.respond(&m) {
+                        Ok(r) => basis.distance_to_target(&r, p),
+                        Err(_) => Ok(f64::NAN),
+                    }
                 })
                 .collect::<Result<Vec<f64>>>()?;
             let mut best: Option<(usize, f64)> = None;
@@ -709,7 +714,7 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                     "type": kind.as_str(),
                     "trial": ids[i],
                     "distance": d,
-                    "candidates": ids.iter().zip(&distances).map(|(id, d)| serde_json::json!({"trial": id, "distance": d})).collect::<Vec<_>>(),
+                    "candidates": ids.iter().zip(&distances).map(|(id, d)| serde_json::json!({"trial": id, "distance": d.is_finite().then_some(*d)})).collect::<Vec<_>>(),
                 }));
                 specs.push(SetSpec { kind, method: "fit-medoid", model, p, trials: vec![ids[i].clone()], parameters: Vec::new() });
             }
@@ -723,9 +728,20 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                 if s.method == "fit-summary" {
                     obs.item_done(&format!("{} ({}) fit summary and medoid done", s.kind.as_str(), plane.as_str()));
                 }
-                set
+                match set {
+                    // The median parameters of correlated fits can make a model whose contact
+                    // chatters under the representative pulse: that set is left out, said so.
+                    Err(e) if s.method == "fit-summary" => {
+                        obs.warning(&format!("{} ({}) fit summary left out: its model under the representative pulse: {e}", s.kind.as_str(), plane.as_str()));
+                        Ok(None)
+                    }
+                    other => other.map(Some),
+                }
             })
-            .collect::<Result<Vec<_>>>()?;
+            .collect::<Result<Vec<_>>>()?
+            .into_iter()
+            .flatten()
+            .collect::<Vec<_>>();
         obs.finish();
         sets.extend(plane_sets);
         all_types.push(PlaneTypes { plane, load_direction: basis.load_direction, types });

@@ -33,11 +33,17 @@ pub struct SimOptions {
     /// Use the closed-form fast path when the configuration allows it.
     pub allow_fast_path: bool,
     /// Give up after this many located contact or belt switches: the outputs from there on are
-    /// NaN. The fit sets it, so that a candidate whose contact chatters (a damper-dominated wall
-    /// touched and left thousands of times) costs the most instead of minutes; `None` (the
-    /// simulator's default) never gives up.
+    /// NaN. A contact can chatter without end (a damper-dominated wall touched and left ever
+    /// faster, a neural delay feeding a contact back: a model fitted on one pulse can do it
+    /// under another), so the default is [`DEFAULT_MAX_SWITCHES`] and [`simulate`] reports such
+    /// a run as an error; the fit sets [`crate::fit::MAX_SWITCHES`], so that a candidate that
+    /// chatters costs the most instead of minutes; `None` never gives up.
     pub max_switches: Option<u32>,
 }
+
+/// Located contact/belt switches after which a run gives up by default: ten thousand in one
+/// run is chatter, not motion (the shipped fits switch at most a few dozen times).
+pub const DEFAULT_MAX_SWITCHES: u32 = 10_000;
 
 /// Default RK4 step bound: 10 ms, one step per sample interval of 100 Hz data. Against a
 /// reference at 0.01 ms, relative angles stay within 6e-4 deg over 2.5 s of a 1 g pulse, gains at
@@ -47,7 +53,7 @@ pub const DEFAULT_MAX_STEP_S: f64 = 0.01;
 
 impl Default for SimOptions {
     fn default() -> Self {
-        SimOptions { max_step_s: DEFAULT_MAX_STEP_S, allow_fast_path: true, max_switches: None }
+        SimOptions { max_step_s: DEFAULT_MAX_STEP_S, allow_fast_path: true, max_switches: Some(DEFAULT_MAX_SWITCHES) }
     }
 }
 
@@ -588,5 +594,15 @@ pub fn simulate(model: &ModelFile, pulse: &Pulse, out_times: &[f64], opts: &SimO
             (prep.run_relative_deg(&sch, pulse, out_times, opts), None)
         }
     });
+    if let Some(i) = (0..out_times.len()).find(|&i| angles_deg.iter().any(|a| !a[i].is_finite())) {
+        return Err(Error::Invalid(format!(
+            "the simulation gave no finite angles from t = {:.4} s on: {}",
+            out_times[i],
+            match opts.max_switches {
+                Some(n) => format!("more than {n} contact or belt switches (an element chattering: a stiff or damper-dominated contact or belt, or a delay feeding one back), or a motion that diverges"),
+                None => "a motion that diverges".into(),
+            }
+        )));
+    }
     Ok(Trace { time_s: out_times.to_vec(), columns: model.angle_columns(), angles_deg, belt_force_kn })
 }
