@@ -608,142 +608,157 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
         let types = dataset_types(ds, plane, window_s, &fw, opts.bounds)?;
         let basis = plane_basis(ds, plane, &template, window_s)?;
         pulses.push(RepresentativePulse { plane, time_s: basis.time_s.clone(), a_h_mps2: basis.pulse.a_h_mps2.clone() });
-        // (a) corridor fits, in parallel: the fitted models.
+        // (a) corridor fits, in parallel, each simulated and rated; (b) beside them, the sets
+        // made of the individual fits (they do not wait for the fits, so that the cores stay
+        // busy while the last corridor fit runs).
         obs.start(&format!("default sets ({})", plane.as_str()), 2 * OccupantType::ALL.len() as u64);
-        let corridor_models: Vec<ModelFile> = OccupantType::ALL
-            .par_iter()
-            .map(|&kind| {
-                let p = target_probability(kind, basis.load_direction);
-                let id = format!("corridor-{}", kind.as_str());
-                let trial = basis.synthetic_trial(ds, &id, p);
-                let job = Job {
-                    trial: &trial,
-                    plane,
-                    template: template.clone(),
-                    onset_s: 0.0,
-                    onset_source: OnsetSource::Given,
-                    window_s,
-                    file: opts.fits_dir.join(format!("{id}.json")),
-                    hash: format!("{:016x}", fnv1a(&[format!("{:?}", trial.angles).as_bytes(), format!("{:?}", trial.accel_x_mps2).as_bytes()])),
-                    // With a richer structure the corridor fit starts from the type's own
-                    // individual fits (its search has no profile; the base fit keeps its own).
-                    warm: if opts.structure.is_some() {
-                        fits.iter().filter(|f| types.type_of(&f.record.trial_id) == Some(kind)).map(|f| f.model.clone()).collect()
-                    } else {
-                        Vec::new()
-                    },
-                };
-                let settings = FitSettings { window_s: Some(window_s), ..opts.settings.clone() };
-                let fit = fit_job(&job, &settings, &ds.name)?;
-                let mut model = fit.model.clone();
-                model.controller.onset_s = None;
-                obs.item_done(&format!("{} ({}) corridor fit done", kind.as_str(), plane.as_str()));
-                Ok(model)
-            })
-            .collect::<Result<Vec<_>>>()?;
-        // (b) per type the corridor fit, then the summary of the individual fits of that type.
-        let mut specs: Vec<SetSpec> = Vec::new();
-        for (kind, corridor_model) in OccupantType::ALL.into_iter().zip(corridor_models) {
-            let p = target_probability(kind, basis.load_direction);
-            specs.push(SetSpec { kind, method: "corridor-fit", model: corridor_model, p, trials: Vec::new(), parameters: Vec::new() });
-            let members: Vec<&TrialFit> = fits.iter().filter(|f| types.type_of(&f.record.trial_id) == Some(kind)).collect();
-            if members.is_empty() {
-                obs.item_done(&format!("{} ({}) fit summary: no trials of this type", kind.as_str(), plane.as_str()));
-                continue;
-            }
-            let names: Vec<String> = template.segments.iter().map(|s| s.name.clone()).collect();
-            let layout = ParamLayout::with_free(&names, if opts.structure.is_some() { &opts.settings.free } else { &[] });
-            let member_values: Vec<Vec<f64>> = members.iter().map(|f| layout.pack_model(&f.model)).collect();
-            let mut params = Vec::new();
-            for (i, name) in layout.names().iter().enumerate() {
-                let vals: Vec<f64> = member_values.iter().map(|v| v[i]).collect();
-                params.push(if layout.kind(i) == crate::fit::layout::ParamKind::FreeLinear {
-                    summarize_linear(name, &vals)?
-                } else {
-                    summarize_ln(name, &vals)?
-                });
-            }
-            // The sets' structure with the given values of the layout's parameters.
-            let model_with = |values: &[f64], what: &str| -> Result<ModelFile> {
-                let mut model = if layout.has_free() {
-                    crate::fit::free::with_values(&model_json(&template)?, layout.free(), &layout.free_values(values))
-                        .map_err(|e| Error::Invalid(format!("the {} type's {what} free parameters make no valid model: {e}", kind.as_str())))?
-                } else {
-                    template.clone()
-                };
-                layout.apply(values, &mut model);
-                Ok(model)
-            };
-            let values: Vec<f64> = params.iter().map(|p| p.value).collect();
-            let mut model = model_with(&values, "median")?;
-            let ids: Vec<String> = members.iter().map(|f| f.record.trial_id.clone()).collect();
-            model.fit = Some(serde_json::json!({
-                "method": "fit-summary",
-                "summary": "median of ln(value) over the individual fits of the type, exp'd; q25/q75 likewise; iqr_ln = q75 - q25 of ln(value) (for linearly searched free parameters: median, quartiles and q75 - q25 on the linear scale)",
-                "dataset": ds.name,
-                "type": kind.as_str(),
-                "trials": ids,
-                "parameters": params,
-            }));
-            specs.push(SetSpec { kind, method: "fit-summary", model, p, trials: ids.clone(), parameters: params });
-            // The type's most representative volunteer ([`MEDOID_RULE`]), the members in parallel.
-            let distances = member_values
+        let corridor_sets = || -> Result<Vec<DefaultSet>> {
+            OccupantType::ALL
                 .par_iter()
-                .map(|v| {
-                    let m = model_with(v, "member fit's")?;
-                    // A member whose model gives no finite motion under the representative pulse
-                    // (a contact chattering) is not a candidate: NaN, skipped below.
-                    match basis.respond(&m) {
-                        Ok(r) => basis.distance_to_target(&r, p),
-                        Err(_) => Ok(f64::NAN),
-                    }
+                .map(|&kind| {
+                    let p = target_probability(kind, basis.load_direction);
+                    let id = format!("corridor-{}", kind.as_str());
+                    let trial = basis.synthetic_trial(ds, &id, p);
+                    let job = Job {
+                        trial: &trial,
+                        plane,
+                        template: template.clone(),
+                        onset_s: 0.0,
+                        onset_source: OnsetSource::Given,
+                        window_s,
+                        file: opts.fits_dir.join(format!("{id}.json")),
+                        hash: format!("{:016x}", fnv1a(&[format!("{:?}", trial.angles).as_bytes(), format!("{:?}", trial.accel_x_mps2).as_bytes()])),
+                        // With a richer structure the corridor fit starts from the type's own
+                        // individual fits (its search has no profile; the base fit keeps its own).
+                        warm: if opts.structure.is_some() {
+                            fits.iter().filter(|f| types.type_of(&f.record.trial_id) == Some(kind)).map(|f| f.model.clone()).collect()
+                        } else {
+                            Vec::new()
+                        },
+                    };
+                    let settings = FitSettings { window_s: Some(window_s), ..opts.settings.clone() };
+                    let fit = fit_job(&job, &settings, &ds.name)?;
+                    let mut model = fit.model.clone();
+                    model.controller.onset_s = None;
+                    let set = basis.default_set(kind, "corridor-fit", plane, &model, p, Vec::new(), Vec::new())?;
+                    obs.item_done(&format!("{} ({}) corridor fit done", kind.as_str(), plane.as_str()));
+                    Ok(set)
                 })
-                .collect::<Result<Vec<f64>>>()?;
-            let mut best: Option<(usize, f64)> = None;
-            for (i, &d) in distances.iter().enumerate() {
-                if d.is_finite() && best.is_none_or(|(_, b)| d < b) {
-                    best = Some((i, d));
+                .collect()
+        };
+        // (b) per type the summary of the individual fits of that type and its medoid.
+        let member_sets = || -> Result<Vec<DefaultSet>> {
+            let mut specs: Vec<SetSpec> = Vec::new();
+            for kind in OccupantType::ALL {
+                let p = target_probability(kind, basis.load_direction);
+                let members: Vec<&TrialFit> = fits.iter().filter(|f| types.type_of(&f.record.trial_id) == Some(kind)).collect();
+                if members.is_empty() {
+                    obs.item_done(&format!("{} ({}) fit summary: no trials of this type", kind.as_str(), plane.as_str()));
+                    continue;
                 }
-            }
-            if let Some((i, d)) = best {
-                let mut model = model_with(&member_values[i], "member fit's")?;
+                let names: Vec<String> = template.segments.iter().map(|s| s.name.clone()).collect();
+                let layout = ParamLayout::with_free(&names, if opts.structure.is_some() { &opts.settings.free } else { &[] });
+                let member_values: Vec<Vec<f64>> = members.iter().map(|f| layout.pack_model(&f.model)).collect();
+                let mut params = Vec::new();
+                for (i, name) in layout.names().iter().enumerate() {
+                    let vals: Vec<f64> = member_values.iter().map(|v| v[i]).collect();
+                    params.push(if layout.kind(i) == crate::fit::layout::ParamKind::FreeLinear {
+                        summarize_linear(name, &vals)?
+                    } else {
+                        summarize_ln(name, &vals)?
+                    });
+                }
+                // The sets' structure with the given values of the layout's parameters.
+                let model_with = |values: &[f64], what: &str| -> Result<ModelFile> {
+                    let mut model = if layout.has_free() {
+                        crate::fit::free::with_values(&model_json(&template)?, layout.free(), &layout.free_values(values))
+                            .map_err(|e| Error::Invalid(format!("the {} type's {what} free parameters make no valid model: {e}", kind.as_str())))?
+                    } else {
+                        template.clone()
+                    };
+                    layout.apply(values, &mut model);
+                    Ok(model)
+                };
+                let values: Vec<f64> = params.iter().map(|p| p.value).collect();
+                let mut model = model_with(&values, "median")?;
+                let ids: Vec<String> = members.iter().map(|f| f.record.trial_id.clone()).collect();
                 model.fit = Some(serde_json::json!({
-                    "method": "fit-medoid",
-                    "selection": MEDOID_RULE,
+                    "method": "fit-summary",
+                    "summary": "median of ln(value) over the individual fits of the type, exp'd; q25/q75 likewise; iqr_ln = q75 - q25 of ln(value) (for linearly searched free parameters: median, quartiles and q75 - q25 on the linear scale)",
                     "dataset": ds.name,
                     "type": kind.as_str(),
-                    "trial": ids[i],
-                    "distance": d,
-                    "candidates": ids.iter().zip(&distances).map(|(id, d)| serde_json::json!({"trial": id, "distance": d.is_finite().then_some(*d)})).collect::<Vec<_>>(),
+                    "trials": ids,
+                    "parameters": params,
                 }));
-                specs.push(SetSpec { kind, method: "fit-medoid", model, p, trials: vec![ids[i].clone()], parameters: Vec::new() });
-            }
-        }
-        // (c) every set simulated once under the representative pulse and rated, in parallel
-        // (results in the order above).
-        let plane_sets = specs
-            .into_par_iter()
-            .map(|s| {
-                let set = basis.default_set(s.kind, s.method, plane, &s.model, s.p, s.trials, s.parameters);
-                if s.method == "fit-summary" {
-                    obs.item_done(&format!("{} ({}) fit summary and medoid done", s.kind.as_str(), plane.as_str()));
-                }
-                match set {
-                    // The median parameters of correlated fits can make a model whose contact
-                    // chatters under the representative pulse: that set is left out, said so.
-                    Err(e) if s.method == "fit-summary" => {
-                        obs.warning(&format!("{} ({}) fit summary left out: its model under the representative pulse: {e}", s.kind.as_str(), plane.as_str()));
-                        Ok(None)
+                specs.push(SetSpec { kind, method: "fit-summary", model, p, trials: ids.clone(), parameters: params });
+                // The type's most representative volunteer ([`MEDOID_RULE`]), the members in parallel.
+                let distances = member_values
+                    .par_iter()
+                    .map(|v| {
+                        let m = model_with(v, "member fit's")?;
+                        // A member whose model gives no finite motion under the representative pulse
+                        // (a contact chattering) is not a candidate: NaN, skipped below.
+                        match basis.respond(&m) {
+                            Ok(r) => basis.distance_to_target(&r, p),
+                            Err(_) => Ok(f64::NAN),
+                        }
+                    })
+                    .collect::<Result<Vec<f64>>>()?;
+                let mut best: Option<(usize, f64)> = None;
+                for (i, &d) in distances.iter().enumerate() {
+                    if d.is_finite() && best.is_none_or(|(_, b)| d < b) {
+                        best = Some((i, d));
                     }
-                    other => other.map(Some),
                 }
-            })
-            .collect::<Result<Vec<_>>>()?
-            .into_iter()
-            .flatten()
-            .collect::<Vec<_>>();
+                if let Some((i, d)) = best {
+                    let mut model = model_with(&member_values[i], "member fit's")?;
+                    model.fit = Some(serde_json::json!({
+                        "method": "fit-medoid",
+                        "selection": MEDOID_RULE,
+                        "dataset": ds.name,
+                        "type": kind.as_str(),
+                        "trial": ids[i],
+                        "distance": d,
+                        "candidates": ids.iter().zip(&distances).map(|(id, d)| serde_json::json!({"trial": id, "distance": d.is_finite().then_some(*d)})).collect::<Vec<_>>(),
+                    }));
+                    specs.push(SetSpec { kind, method: "fit-medoid", model, p, trials: vec![ids[i].clone()], parameters: Vec::new() });
+                }
+            }
+            // Every set simulated once under the representative pulse and rated, in parallel
+            // (results in the order above).
+            specs
+                .into_par_iter()
+                .map(|s| {
+                    let set = basis.default_set(s.kind, s.method, plane, &s.model, s.p, s.trials, s.parameters);
+                    if s.method == "fit-summary" {
+                        obs.item_done(&format!("{} ({}) fit summary and medoid done", s.kind.as_str(), plane.as_str()));
+                    }
+                    match set {
+                        // The median parameters of correlated fits can make a model whose contact
+                        // chatters under the representative pulse: that set is left out, said so.
+                        Err(e) if s.method == "fit-summary" => {
+                            obs.warning(&format!(
+                                "{} ({}) fit summary left out: its model under the representative pulse: {e}",
+                                s.kind.as_str(),
+                                plane.as_str()
+                            ));
+                            Ok(None)
+                        }
+                        other => other.map(Some),
+                    }
+                })
+                .collect::<Result<Vec<_>>>()
+                .map(|v| v.into_iter().flatten().collect())
+        };
+        let (corridor, members) = rayon::join(corridor_sets, member_sets);
+        let (corridor, mut members) = (corridor?, members?);
         obs.finish();
-        sets.extend(plane_sets);
+        // Per type: the corridor fit, then the fit summary and the medoid.
+        for c in corridor {
+            let kind = c.kind;
+            sets.push(c);
+            sets.extend(members.extract_if(.., |m| m.kind == kind));
+        }
         all_types.push(PlaneTypes { plane, load_direction: basis.load_direction, types });
     }
     Ok(DefaultsFile {
