@@ -36,7 +36,7 @@ pub struct SimOptions {
     /// NaN. A contact can chatter without end (a damper-dominated wall touched and left ever
     /// faster, a neural delay feeding a contact back: a model fitted on one pulse can do it
     /// under another), so the default is [`DEFAULT_MAX_SWITCHES`] and [`simulate`] reports such
-    /// a run as an error; the fit sets [`crate::fit::MAX_SWITCHES`], so that a candidate that
+    /// a run as an error; the fit sets its own `MAX_SWITCHES` (400), so that a candidate that
     /// chatters costs the most instead of minutes; `None` never gives up.
     pub max_switches: Option<u32>,
 }
