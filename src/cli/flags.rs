@@ -14,16 +14,16 @@ pub struct SearchFlags {
     /// Random seed of the global search
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Global search: particles of the swarm
+    /// Global search: particles of the swarm (default 64; without the profile: eight swarms of a quarter as many each)
     #[arg(long)]
     pub particles: Option<usize>,
-    /// Global search: iterations of the swarm
+    /// Global search: iterations of the swarm (default 35; without the profile: 3/7 as many per swarm)
     #[arg(long)]
     pub iterations: Option<u64>,
-    /// Local polish: number of distinct starts taken from the swarm (distinct in Tr where the cost is profiled)
+    /// Local polish: number of distinct starts taken from the swarm (distinct in Tr where the cost is profiled; without the profile: from each swarm)
     #[arg(long)]
     pub polish_starts: Option<usize>,
-    /// Local polish: iterations (profiled: Nelder-Mead runs half, then a quarter; otherwise each Levenberg-Marquardt evaluates 2/5 as many Jacobians)
+    /// Local polish: iterations (default 100; profiled: Nelder-Mead runs half, then a quarter; otherwise every start's Levenberg-Marquardt evaluates 1/10 as many Jacobians and the three best 3/5 more)
     #[arg(long)]
     pub polish_iterations: Option<u64>,
     /// Scale the template to each trial's subject (mass_kg, height_cm in dataset.json) before fitting

@@ -33,8 +33,8 @@ pub struct OptimizerSettings {
     /// the profiled cost: distinct in Tr; the other half's best and the corner starts are added).
     pub polish_starts: usize,
     /// Local polish: on the profiled cost, Nelder-Mead runs half this many iterations, then a
-    /// restart a quarter; without the profile, each Levenberg-Marquardt polish evaluates at most
-    /// 2/5 of this many Jacobians (at least 5).
+    /// restart a quarter; without the profile, every start's Levenberg-Marquardt evaluates at
+    /// most 1/10 this many Jacobians (at least 3) and the [`LOCAL_KEEP`] best 3/5 more (at least 5).
     pub polish_iterations: u64,
     /// Nelder-Mead: initial simplex edge in the unit cube.
     pub simplex_step: f64,
