@@ -229,20 +229,7 @@ pub fn optimize<const N: usize>(problem: &TrialProblem<N>, settings: &OptimizerS
     // Finish each (high gains from the fine inner grid) jointly in all parameters on the full cost
     // with the bounded, re-weighted Levenberg-Marquardt (it converges in the flat valleys of the low gains and onto bounds,
     // where Nelder-Mead stalls); the best is the fit.
-    let lm = super::lm::LmSettings { max_iters: FINAL_LM_ITERS, fd_step: FINAL_LM_FD_STEP, rel_tol: FINAL_LM_REL_TOL };
-    let finals: Vec<Optimum> = distinct
-        .par_iter()
-        .map(|a| {
-            let full = problem.profile_fine(&a.unit).1;
-            let full_cost = problem.cost_unit(&full);
-            let b = super::lm::polish(problem, &full, &lm);
-            if b.cost <= full_cost {
-                b
-            } else {
-                Optimum { cost: full_cost, unit: full }
-            }
-        })
-        .collect();
+    let finals: Vec<Optimum> = distinct.par_iter().map(|a| finish(problem, problem.profile_fine(&a.unit).1)).collect();
     let mut best: Option<Optimum> = None;
     for o in finals {
         if best.as_ref().is_none_or(|x| o.cost < x.cost) {
@@ -400,11 +387,21 @@ pub fn optimize_dense<const N: usize>(
         return Ok((optimize_warm(problem, settings, seed, warm)?, None));
     };
     let o = optimize_warm(&coarse, settings, seed, warm)?;
-    let lm = super::lm::LmSettings { max_iters: FINAL_LM_ITERS, fd_step: FINAL_LM_FD_STEP, rel_tol: FINAL_LM_REL_TOL };
-    let at = problem.cost_unit(&o.unit);
-    let b = super::lm::polish(problem, &o.unit, &lm);
     let stride = problem.out_times.len().div_ceil(coarse.out_times.len().max(1));
-    Ok((if b.cost <= at { b } else { Optimum { cost: at, unit: o.unit } }, Some(StandIn { stride, simulations: coarse.evaluations() })))
+    Ok((finish(problem, o.unit), Some(StandIn { stride, simulations: coarse.evaluations() })))
+}
+
+/// The final Levenberg-Marquardt of every search from the unit point `unit`, on the full cost in
+/// all parameters; never worse than `unit` itself.
+fn finish<const N: usize>(problem: &TrialProblem<N>, unit: Vec<f64>) -> Optimum {
+    let lm = super::lm::LmSettings { max_iters: FINAL_LM_ITERS, fd_step: FINAL_LM_FD_STEP, rel_tol: FINAL_LM_REL_TOL };
+    let at = problem.cost_unit(&unit);
+    let b = super::lm::polish(problem, &unit, &lm);
+    if b.cost <= at {
+        b
+    } else {
+        Optimum { cost: at, unit }
+    }
 }
 
 /// The stand-in [`optimize_dense`] searched.
