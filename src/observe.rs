@@ -24,6 +24,30 @@ pub trait Observer: Sync {
     }
 }
 
+/// An observer that passes everything on to another, with its stage names prefixed (one fit of
+/// many: `"lag+backrest (step 2): fitting"`).
+pub struct Prefixed<'a> {
+    /// The observer told.
+    pub inner: &'a dyn Observer,
+    /// What stands before each stage's name.
+    pub prefix: String,
+}
+
+impl Observer for Prefixed<'_> {
+    fn start(&self, stage: &str, total: u64) {
+        self.inner.start(&format!("{}: {stage}", self.prefix), total);
+    }
+    fn item_done(&self, message: &str) {
+        self.inner.item_done(message);
+    }
+    fn finish(&self) {
+        self.inner.finish();
+    }
+    fn warning(&self, message: &str) {
+        self.inner.warning(message);
+    }
+}
+
 /// An observer that ignores everything.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Silent;

@@ -2,16 +2,18 @@
 //! every candidate structure to every trial and let the data choose (`compare`).
 
 use super::flags::{RunFlags, SearchFlags};
-use crate::compare::{run_compare, Candidates, CompareFile, CompareOptions};
+use crate::compare::{run_compare, Candidates, CompareFile, CompareOptions, Outcome};
 use crate::error::Result;
 use std::path::PathBuf;
 
 /// Which built-in candidate set.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CandidateSet {
-    /// Base model, then + activation lag, + head reference weight, + passive joints and seat,
-    /// + belt (with a shoulder belt), + neural delay.
-    Ladder,
+    /// Forward selection from the base model over the mechanisms: activation lag, second lag,
+    /// head reference weight, L4/L5 and C7/T1 passive joints, backrest or lateral supports,
+    /// belt (with a shoulder belt), neural delay (`ladder` is accepted for it)
+    #[value(alias = "ladder")]
+    Forward,
 }
 
 /// Arguments of `occufit compare`.
@@ -20,9 +22,9 @@ pub struct Args {
     /// Dataset folder (dataset.json plus one CSV per trial)
     pub dataset: PathBuf,
     /// The built-in candidates
-    #[arg(long, value_enum, default_value_t = CandidateSet::Ladder, conflicts_with = "models")]
+    #[arg(long, value_enum, default_value_t = CandidateSet::Forward, conflicts_with = "models")]
     pub candidates: CandidateSet,
-    /// Candidate templates instead of the ladder (comma separated model files, simplest first; each warm-started from the one before)
+    /// Candidate templates instead of the forward selection (comma separated model files, simplest first; each warm-started from the one before)
     #[arg(long, value_delimiter = ',')]
     pub models: Option<Vec<PathBuf>>,
     /// Output folder (default: fits/<dataset folder name>/compare/)
@@ -39,10 +41,11 @@ pub struct Args {
 /// A plain-text table of the comparison.
 pub fn table_text(f: &CompareFile) -> String {
     let mut s = format!(
-        "{:<12} {:>6} {:>10} {:>8} {:>8} {:>9}  {}\n",
-        "candidate", "params", "BIC", "cost", "at bound", "predicts", "median ISO/TS 18571 (share >= 0.8 / >= 0.7)"
+        "{:<4} {:<30} {:>6} {:>10} {:>8} {:>8} {:>9}  {}\n",
+        "step", "candidate", "params", "BIC", "cost", "at bound", "predicts", "median ISO/TS 18571 (share >= 0.8 / >= 0.7)"
     );
-    for c in &f.candidates {
+    let last = f.final_fits.as_ref().map(|c| (c, true));
+    for (c, fin) in f.candidates.iter().map(|c| (c, false)).chain(last) {
         let t = &c.totals;
         let iso: Vec<String> = t
             .channels
@@ -50,7 +53,8 @@ pub fn table_text(f: &CompareFile) -> String {
             .map(|(n, x)| format!("{n} {:.3} ({:.0} % / {:.0} %)", x.median_iso18571, 100.0 * x.fraction_ge_0_8, 100.0 * x.fraction_ge_0_7))
             .collect();
         s.push_str(&format!(
-            "{:<12} {:>6} {:>10.1} {:>8.4} {:>7.0}% {:>9}  {}{}\n",
+            "{:<4} {:<30} {:>6} {:>10.1} {:>8.4} {:>7.0}% {:>9}  {}{}\n",
+            if fin { "fin".to_string() } else { c.step.to_string() },
             c.name,
             t.n_params_per_trial,
             t.bic,
@@ -58,10 +62,10 @@ pub fn table_text(f: &CompareFile) -> String {
             100.0 * t.at_bound_fraction,
             t.prediction_mean_cost.map(|p| format!("{p:.4}")).unwrap_or_else(|| "-".into()),
             iso.join("; "),
-            if c.name == f.chosen {
-                "   <- chosen".to_string()
-            } else {
-                c.ineligible_because.as_ref().map(|w| format!("   (not eligible: {w})")).unwrap_or_default()
+            match (c.name == f.chosen, fin || f.final_fits.is_none()) {
+                (true, true) => "   <- chosen",
+                (true, false) => "   (chosen; selection fit)",
+                _ => "",
             }
         ));
     }
@@ -80,7 +84,7 @@ pub fn run(args: Args) -> Result<()> {
     let out_dir = args.out.clone().unwrap_or_else(|| crate::fit::default_fits_dir(&args.dataset).join("compare"));
     let candidates = match (&args.models, args.candidates) {
         (Some(m), _) => Candidates::Models(m.clone()),
-        (None, CandidateSet::Ladder) => Candidates::Ladder,
+        (None, CandidateSet::Forward) => Candidates::Forward,
     };
     let opts = CompareOptions {
         out_dir: out_dir.clone(),
@@ -94,19 +98,32 @@ pub fn run(args: Args) -> Result<()> {
     };
     let start = std::time::Instant::now();
     match run_compare(&ds, &opts, &super::progress::Stderr::new(args.run.quiet))? {
-        Some(f) => {
+        Outcome::Done(f) => {
             eprint!("{}", table_text(&f));
-            eprintln!(
-                "chosen: {} ({}); in {:.1} s; results in {}",
-                f.chosen,
-                crate::compare::RULE,
-                start.elapsed().as_secs_f64(),
-                out_dir.join("compare.json").display()
-            );
+            for st in &f.steps {
+                eprintln!(
+                    "step {}: from {} the best is {} (BIC {:+.1}): {}",
+                    st.step,
+                    st.from,
+                    st.best,
+                    st.delta_bic,
+                    if st.accepted { "added" } else { "not supported, the selection stops" }
+                );
+            }
+            eprintln!("chosen: {}; in {:.1} s; results in {}", f.chosen, start.elapsed().as_secs_f64(), out_dir.join("compare.json").display());
+            Ok(())
         }
-        None => {
-            eprintln!("shard fitted in {:.1} s; run `occufit compare --merge` with the same settings once every shard is done", start.elapsed().as_secs_f64())
+        Outcome::Waiting { step, candidates, fitted } => {
+            eprintln!(
+                "{} step {step} ({}) in {:.1} s; the forward selection goes on once every shard of this step is fitted: run the shards again, then `occufit compare --merge` (exit status 3 until the selection is done)",
+                if fitted { "fitted this shard of" } else { "no fits to merge yet for" },
+                candidates.join(", "),
+                start.elapsed().as_secs_f64()
+            );
+            if opts.merge {
+                std::process::exit(3);
+            }
+            Ok(())
         }
     }
-    Ok(())
 }

@@ -29,6 +29,9 @@ pub struct SearchFlags {
     /// Scale the template to each trial's subject (mass_kg, height_cm in dataset.json) before fitting
     #[arg(long)]
     pub scale_by_subject: bool,
+    /// Fit the recorded belt force (belt_force_kN) as a channel of the cost when the model has a belt (default: the angles only; the belt force is compared with the fit's prediction)
+    #[arg(long)]
+    pub fit_belt_force: bool,
 }
 
 impl SearchFlags {
@@ -41,6 +44,7 @@ impl SearchFlags {
             iterations: self.iterations,
             polish_starts: self.polish_starts,
             polish_iterations: self.polish_iterations,
+            fit_belt_force: self.fit_belt_force,
         }
     }
 }

@@ -3,40 +3,61 @@
 //!
 //! Each candidate is a template (a model file whose `fit` block frees extension parameters, see
 //! `extensions.md`); its fits are exactly those of `occufit fit` with that template, written
-//! under `<out>/<candidate name>/`. The built-in ladder ([`ladder::ladder`]) starts at the base
-//! model and adds one mechanism at a time, each step warm-started from the step before
-//! (`FitSettings::warm_from`). Per trial and candidate: cost, RMSE and ISO/TS 18571 rating per
-//! channel, parameters at a bound and identified, AIC and BIC; where a subject (`subject.id`)
-//! has several trials, the fit of each predicts the subject's other trials (the prediction
-//! cost, on their own pulse and onset, nothing refitted). The dataset's choice is [`RULE`].
+//! under `<out>/<candidate name>/`. The built-in candidates are chosen by forward selection over
+//! the mechanisms of [`mechanisms::Mechanism`]: from the base model, every step fits each
+//! mechanism not yet in the structure added to it (warm-started from the structure's fits, the
+//! added numbers at their no-effect values, so no candidate ends above its parent), keeps the
+//! one the criterion favours most, and stops when none is supported ([`RULE`]). Per trial and
+//! candidate: cost, RMSE and ISO/TS 18571 rating per channel, parameters at a search bound, at a
+//! physical limit and identified, AIC and BIC of the angle channels; a recorded belt force
+//! compared with each belt candidate's prediction; where a subject (`subject.id`) has several
+//! trials, the fit of each predicts the subject's other trials (the prediction cost, on their
+//! own pulse and onset, nothing refitted).
 
-pub mod ladder;
+pub mod mechanisms;
 
 use crate::data::{preprocess, Dataset};
 use crate::error::{Error, Result};
 use crate::fit::settings::{fit_settings, FitOptions};
-use crate::fit::{fit_dataset, FitSettings, RunOptions, Shard, TrialFit};
+use crate::fit::{fit_dataset, up_to_date, FitSettings, RunOptions, Shard, TrialFit, BELT_CHANNEL};
 use crate::modelfile::ModelFile;
-use crate::observe::Observer;
+use crate::observe::{Observer, Prefixed};
 use crate::rating::rate;
 use crate::signal::{Plane, Pulse};
 use crate::sim::{simulate, SimOptions};
+use mechanisms::Mechanism;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The rule by which the dataset's structure is chosen, as written into `compare.json`.
-pub const RULE: &str = "among the eligible candidates, the lowest total BIC of the comparison (the sum over the trials of each trial's BIC); among those whose total BIC is within 2 of the lowest (no positive evidence against them), the one with the fewest parameters per trial (the earlier on a tie). A candidate is not eligible when a parameter it adds to the candidate before it sits at a bound in more than half of the trials: the data do not determine that mechanism (at its no-effect bound they do not use it), so its BIC gain is not evidence for it";
+pub const RULE: &str = "forward selection on the angle channels: start from the base model; at each step fit every mechanism not yet in the structure (whose prerequisites are) added to it, each warm-started from the structure's fits with the added numbers at their no-effect values; the step's best candidate is the one with the lowest total BIC of the comparison (the sum over the trials of each trial's BIC over the angle channels; among candidates within 2 of the lowest, the one with fewer parameters, then the earlier in the canonical order); it replaces the structure when its total BIC is lower than the structure's by more than 10 (very strong evidence on the scale of Kass and Raftery), otherwise the selection stops and the structure is chosen. Where a parameter sits does not rule a candidate out: a parameter at a physical limit (a stiffness of 0, a reference weight of 1) is an estimate, and a mechanism the data do not use does not lower the BIC by more than its penalty";
 
-/// Share of trials above which a parameter at a bound makes its candidate ineligible ([`RULE`]).
-pub const MAX_AT_BOUND_SHARE: f64 = 0.5;
+/// The BIC margin by which a step's best candidate must beat the structure ([`RULE`]).
+pub const BIC_SUPPORT: f64 = 10.0;
 
-/// BIC margin of [`RULE`].
+/// Candidates within this of a step's lowest BIC are tied ([`RULE`]).
 pub const BIC_TIE: f64 = 2.0;
 
 /// A channel moves enough to be rated when its measured peak |angle| over the fit window is at
 /// least this, deg.
 pub const MIN_RATED_PEAK_DEG: f64 = 3.0;
+
+/// The search of every candidate of the forward selection: `occufit fit`'s search of rich
+/// structures at a lighter effort (eight swarms of 8 x 11 instead of 16 x 15, one start from
+/// each, Levenberg-Marquardt of 3 and 18 Jacobians instead of 10 and 60), warm-started from the
+/// parent's optimum with the added numbers at no effect and at a third and two thirds of their
+/// ranges. The base model's fit is `occufit fit`'s own (global, profiled).
+pub fn screening_settings(s: &FitSettings) -> FitSettings {
+    let mut s = s.clone();
+    let o = &mut s.optimizer;
+    o.particles = (o.particles / 2).max(8);
+    o.iterations = (o.iterations * 4 / 7).max(2);
+    o.polish_starts = 1;
+    o.polish_iterations = (o.polish_iterations * 3 / 10).max(10);
+    o.probe_starts = 2;
+    s
+}
 
 /// One model structure to fit.
 #[derive(Debug, Clone)]
@@ -52,10 +73,10 @@ pub struct Candidate {
 /// Which candidates to fit.
 #[derive(Debug, Clone)]
 pub enum Candidates {
-    /// The built-in ladder.
-    Ladder,
+    /// Forward selection over the built-in mechanisms.
+    Forward,
     /// Model files given by the user, in this order (named by their file stem; each warm-started
-    /// from the one before).
+    /// from the one before; the lowest total BIC among them is chosen).
     Models(Vec<PathBuf>),
 }
 
@@ -121,12 +142,19 @@ pub struct TrialEntry {
     pub subject_id: Option<String>,
     /// Cost of the fit.
     pub cost: f64,
+    /// Cost over the angle channels alone ([`angle_cost`]; the cost itself unless the belt
+    /// force was fitted).
+    #[serde(default)]
+    pub angle_cost: f64,
     /// Per channel goodness of fit.
     pub channels: Vec<ChannelEntry>,
     /// Number of fitted parameters.
     pub n_params: usize,
-    /// Names of the parameters at a bound.
+    /// Names of the parameters at a search bound (not a physical limit).
     pub at_bound: Vec<String>,
+    /// Names of the parameters at a physical limit (a stiffness of 0, a weight of 1, ...).
+    #[serde(default)]
+    pub at_limit: Vec<String>,
     /// Names of the parameters identified.
     pub identified: Vec<String>,
     /// AIC of the fit's residuals.
@@ -135,6 +163,40 @@ pub struct TrialEntry {
     pub bic: f64,
     /// Prediction of the subject's other trials (absent when the subject has no other trial).
     pub prediction: Option<Prediction>,
+    /// The recorded belt force against the candidate's (a candidate with a belt, a trial that
+    /// records it; [`BELT_CHECK`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub belt_force_check: Option<BeltCheck>,
+}
+
+/// A recorded belt force against a candidate's prediction ([`BELT_CHECK`]).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BeltCheck {
+    /// RMSE over the fit window's valid samples, kN.
+    #[serde(rename = "rmse_kN")]
+    pub rmse_kn: f64,
+    /// Recorded peak |F|, kN.
+    #[serde(rename = "peak_measured_kN")]
+    pub peak_measured_kn: f64,
+    /// Predicted peak |F|, kN.
+    #[serde(rename = "peak_simulated_kN")]
+    pub peak_simulated_kn: f64,
+    /// ISO/TS 18571 overall rating, when it can be computed.
+    pub iso18571: Option<f64>,
+    /// Whether the belt force was a channel of the fit (`--fit-belt-force`).
+    pub fitted: bool,
+}
+
+/// The belt-force checks of a candidate over the trials.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BeltTotals {
+    /// Trials with a check.
+    pub trials: usize,
+    /// Median RMSE, kN.
+    #[serde(rename = "median_rmse_kN")]
+    pub median_rmse_kn: f64,
+    /// Median ISO/TS 18571 rating.
+    pub median_iso18571: f64,
 }
 
 /// A candidate's totals over the dataset.
@@ -151,14 +213,20 @@ pub struct Totals {
     /// Per channel: median ISO/TS 18571 rating of the rated trials, and the fractions at or
     /// above 0.7 and 0.8.
     pub channels: BTreeMap<String, ChannelTotals>,
-    /// Fraction of all fitted parameters (over the trials) at a bound.
+    /// Fraction of all fitted parameters (over the trials) at a search bound.
     pub at_bound_fraction: f64,
+    /// Fraction of all fitted parameters at a physical limit.
+    #[serde(default)]
+    pub at_limit_fraction: f64,
     /// Fraction of all fitted parameters identified.
     pub identified_fraction: f64,
     /// Mean prediction cost over the trials with a prediction (`None` when no subject repeats).
     pub prediction_mean_cost: Option<f64>,
     /// Trials with a prediction.
     pub prediction_trials: usize,
+    /// The belt-force checks (a candidate with a belt on trials that record it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub belt_force_check: Option<BeltTotals>,
 }
 
 /// One channel's totals.
@@ -191,16 +259,13 @@ pub struct CandidateEntry {
     pub trials: Vec<TrialEntry>,
     /// Over the dataset.
     pub totals: Totals,
-    /// Whether the candidate may be chosen ([`RULE`]).
-    #[serde(default = "yes")]
-    pub eligible: bool,
-    /// Why not, when it is not.
+    /// The step of the forward selection that fitted it (0: the base model; with `--models`,
+    /// its position).
+    #[serde(default)]
+    pub step: usize,
+    /// The structure it was added to (warm-started from), if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub ineligible_because: Option<String>,
-}
-
-fn yes() -> bool {
-    true
+    pub parent: Option<String>,
 }
 
 /// `compare.json`.
@@ -212,16 +277,30 @@ pub struct CompareFile {
     pub plane: Plane,
     /// The candidates in order.
     pub candidates: Vec<CandidateEntry>,
-    /// Ladder steps left out, with the reason.
+    /// Mechanisms not offered, with the reason.
     pub skipped: Vec<(String, String)>,
+    /// The steps of the forward selection (empty with `--models`).
+    #[serde(default)]
+    pub steps: Vec<Step>,
     /// The chosen candidate's name.
     pub chosen: String,
+    /// The folder of the chosen structure's final fits (`<out>/chosen/`: its global search; the
+    /// base model's own fits when the base model is chosen).
+    #[serde(default)]
+    pub chosen_fits_dir: String,
+    /// The chosen structure's final fits (when the selection's fits of it were refined by the
+    /// global search); its numbers are those a user of the chosen structure gets.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_fits: Option<CandidateEntry>,
     /// The rule of the choice ([`RULE`]).
     pub rule: String,
     /// How AIC and BIC are computed.
     pub information_formula: String,
     /// How the prediction cost is computed.
     pub prediction_definition: String,
+    /// How a recorded belt force is checked ([`BELT_CHECK`]).
+    #[serde(default)]
+    pub belt_force_check_definition: String,
     /// Which channels are rated.
     pub rated_channels: String,
     /// occufit version.
@@ -229,9 +308,9 @@ pub struct CompareFile {
 }
 
 impl CompareFile {
-    /// The chosen candidate's entry.
+    /// The chosen structure's entry: its final fits when there are, else the selection's.
     pub fn chosen_entry(&self) -> Option<&CandidateEntry> {
-        self.candidates.iter().find(|c| c.name == self.chosen)
+        self.final_fits.as_ref().or_else(|| self.candidates.iter().find(|c| c.name == self.chosen))
     }
 
     /// Read `compare.json` from a comparison folder (or the file itself).
@@ -255,40 +334,118 @@ pub fn chosen_structure(dir: &Path) -> Result<(PathBuf, ModelFile, PathBuf)> {
     let base = if dir.is_dir() { dir.to_path_buf() } else { dir.parent().map(Path::to_path_buf).unwrap_or_default() };
     let tpath = base.join("templates").join(format!("{}.json", c.name));
     let template = ModelFile::load(&tpath)?;
-    Ok((base.join(&c.name), template, tpath))
+    let fits = if f.chosen_fits_dir.is_empty() { base.join(&c.name) } else { base.join(Path::new(&f.chosen_fits_dir).file_name().unwrap_or_default()) };
+    Ok((fits, template, tpath))
 }
 
-/// Ladder steps left out: (name, reason).
+/// Mechanisms not offered: (name, reason).
 pub type Skipped = Vec<(String, String)>;
 
-/// The candidates of `opts` for `ds` in `plane`, and skipped ladder steps.
-pub fn candidates(ds: &Dataset, plane: Plane, which: &Candidates) -> Result<(Vec<Candidate>, Skipped)> {
-    match which {
-        Candidates::Ladder => Ok(ladder::ladder(ds, plane)),
-        Candidates::Models(paths) => {
-            let mut v: Vec<Candidate> = Vec::new();
-            for p in paths {
-                let template = ModelFile::load(p)?;
-                let name = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "model".into());
-                if v.iter().any(|c| c.name == name) || name == "templates" {
-                    return Err(Error::Invalid(format!(
-                        "--models: two candidates named `{name}` (or the reserved name `templates`); expected distinct file names"
-                    )));
-                }
-                v.push(Candidate { name, description: format!("model file {}", p.display()), template });
-            }
-            if v.is_empty() {
-                return Err(Error::Invalid("--models names no file; expected A.json,B.json,...".into()));
-            }
-            Ok((v, Vec::new()))
-        }
-    }
+/// What a run of [`run_compare`] came to.
+#[derive(Debug, Clone)]
+pub enum Outcome {
+    /// The comparison is complete: `compare.json` and `compare.csv` are written.
+    Done(Box<CompareFile>),
+    /// Only a shard (or a merge of incomplete shards) ran: the forward selection waits for the
+    /// fits of the named step's candidates for every trial (run the shards again, then
+    /// `--merge`).
+    Waiting {
+        /// The step (0: the base model) whose fits are incomplete.
+        step: usize,
+        /// Its candidates.
+        candidates: Vec<String>,
+        /// Whether this run fitted a shard of them.
+        fitted: bool,
+    },
 }
 
-/// Fit every candidate (in order, each warm-started from the one before) and, unless only a
-/// shard was fitted, write `compare.json` and `compare.csv`. Returns the comparison (`None` for
-/// a shard).
-pub fn run_compare(ds: &Dataset, opts: &CompareOptions, obs: &dyn Observer) -> Result<Option<CompareFile>> {
+/// One step of the forward selection, as written into `compare.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Step {
+    /// Step number (1: the first mechanism added to the base model).
+    pub step: usize,
+    /// The structure the step starts from.
+    pub from: String,
+    /// Its total BIC in the step's comparison.
+    pub from_bic: f64,
+    /// The candidates tried, with their total BIC in the step's comparison.
+    pub tried: Vec<(String, f64)>,
+    /// The step's best candidate.
+    pub best: String,
+    /// Its BIC minus the structure's (negative: better).
+    pub delta_bic: f64,
+    /// Whether it replaced the structure.
+    pub accepted: bool,
+}
+
+/// The comparison's common effective sample sizes, BIC, and the eligibility bookkeeping run
+/// over `set` (indices into `entries`/`fits`); returns each member's total BIC.
+fn totals_over(entries: &mut [CandidateEntry], fits: &[&[TrialFit]], set: &[usize]) -> Vec<f64> {
+    let mut sub: Vec<CandidateEntry> = set.iter().map(|&i| entries[i].clone()).collect();
+    let sub_fits: Vec<&[TrialFit]> = set.iter().map(|&i| fits[i]).collect();
+    common_criteria(&mut sub, &sub_fits);
+    sub.iter().map(|e| e.totals.bic).collect()
+}
+
+/// The index of the best of `tried` by total BIC `bic` ([`RULE`]: lowest; within [`BIC_TIE`],
+/// fewer parameters, then the earlier).
+fn best_of(tried: &[usize], bic: &[f64], n_params: &[usize]) -> usize {
+    let min = bic.iter().copied().fold(f64::INFINITY, f64::min);
+    let mut best: Option<usize> = None;
+    for (k, &b) in bic.iter().enumerate() {
+        if b <= min + BIC_TIE && best.is_none_or(|j| n_params[k] < n_params[j]) {
+            best = Some(k);
+        }
+    }
+    tried[best.unwrap_or(0)]
+}
+
+/// Fit one candidate's trials (or a shard of them) under `opts`: its fits when every trial's
+/// fit is there, `None` when only a shard ran or a merge found fits missing.
+fn fit_candidate(
+    ds: &Dataset,
+    c: &Candidate,
+    settings: &FitSettings,
+    dir: &Path,
+    opts: &CompareOptions,
+    label: &str,
+    obs: &dyn Observer,
+) -> Result<Option<Vec<TrialFit>>> {
+    let tfile = opts.out_dir.join("templates").join(format!("{}.json", c.name));
+    crate::io::write_json_atomic(&tfile, &c.template)?;
+    let run = RunOptions {
+        out_dir: dir.to_path_buf(),
+        template: Some(c.template.clone()),
+        template_path: Some(tfile),
+        settings: settings.clone(),
+        threads: opts.threads,
+        trials: None,
+        force: opts.force,
+        shard: None,
+        merge: false,
+    };
+    let complete = !opts.force && up_to_date(ds, &run)?;
+    let obs = Prefixed { inner: obs, prefix: format!("{label} {}", c.name) };
+    if complete || (opts.shard.is_none() && !opts.merge) {
+        return Ok(Some(fit_dataset(ds, &RunOptions { merge: complete, ..run }, &obs)?));
+    }
+    if let Some(sh) = opts.shard {
+        fit_dataset(ds, &RunOptions { shard: Some(sh), ..run }, &obs)?;
+    }
+    Ok(None)
+}
+
+/// Settings of candidate `c` under `opts`.
+fn settings_of(c: &Candidate, opts: &CompareOptions, tfile: &Path) -> Result<FitSettings> {
+    let mut s = fit_settings(&opts.fit, Some((&c.template, tfile)))?;
+    s.scale_by_subject = opts.scale_by_subject;
+    Ok(s)
+}
+
+/// Fit the candidates and, once every fit is there, write `compare.json` and `compare.csv`.
+/// With `--shard`, only the shard's trials of the first step whose fits are incomplete are
+/// fitted ([`Outcome::Waiting`]); with `--merge`, nothing is fitted.
+pub fn run_compare(ds: &Dataset, opts: &CompareOptions, obs: &dyn Observer) -> Result<Outcome> {
     let planes = ds.maneuver.planes();
     if planes.len() != 1 {
         return Err(Error::Invalid(format!(
@@ -298,7 +455,27 @@ pub fn run_compare(ds: &Dataset, opts: &CompareOptions, obs: &dyn Observer) -> R
         )));
     }
     let plane = planes[0];
-    let (cands, skipped) = candidates(ds, plane, &opts.candidates)?;
+    let tdir = opts.out_dir.join("templates");
+    std::fs::create_dir_all(&tdir).map_err(|e| Error::io(&tdir, e))?;
+    match &opts.candidates {
+        Candidates::Models(paths) => run_models(ds, plane, paths, opts, obs),
+        Candidates::Forward => run_forward(ds, plane, opts, obs),
+    }
+}
+
+/// A fitted candidate: its description, fits, settings, folder and (forward selection) its
+/// mechanisms and step.
+struct Fitted {
+    cand: Candidate,
+    fits: Vec<TrialFit>,
+    settings: FitSettings,
+    dir: PathBuf,
+    step: usize,
+    parent: Option<String>,
+}
+
+fn run_models(ds: &Dataset, plane: Plane, paths: &[PathBuf], opts: &CompareOptions, obs: &dyn Observer) -> Result<Outcome> {
+    let cands = user_candidates(paths)?;
     for c in &cands {
         if c.template.plane != plane {
             return Err(Error::Invalid(format!(
@@ -309,67 +486,228 @@ pub fn run_compare(ds: &Dataset, opts: &CompareOptions, obs: &dyn Observer) -> R
             )));
         }
     }
-    let tdir = opts.out_dir.join("templates");
-    std::fs::create_dir_all(&tdir).map_err(|e| Error::io(&tdir, e))?;
-    let mut all: Vec<(Candidate, Vec<TrialFit>, FitSettings)> = Vec::new();
+    let mut done: Vec<Fitted> = Vec::new();
     let mut prev: Option<PathBuf> = None;
-    for c in cands {
-        let tfile = tdir.join(format!("{}.json", c.name));
-        crate::io::write_json_atomic(&tfile, &c.template)?;
-        let mut settings = fit_settings(&opts.fit, Some((&c.template, &tfile)))?;
-        settings.scale_by_subject = opts.scale_by_subject;
+    let mut waiting = false;
+    for (i, c) in cands.iter().enumerate() {
+        let tfile = opts.out_dir.join("templates").join(format!("{}.json", c.name));
+        let mut settings = settings_of(c, opts, &tfile)?;
         settings.warm_from = prev.clone();
         let dir = opts.out_dir.join(&c.name);
-        let run = RunOptions {
-            out_dir: dir.clone(),
-            template: Some(c.template.clone()),
-            template_path: Some(tfile),
-            settings: settings.clone(),
-            threads: opts.threads,
-            trials: None,
-            force: opts.force,
-            shard: opts.shard,
-            merge: opts.merge,
-        };
-        let fits = fit_dataset(ds, &run, obs)?;
+        match fit_candidate(ds, c, &settings, &dir, opts, &format!("model {}/{}", i + 1, cands.len()), obs)? {
+            Some(fits) => done.push(Fitted { cand: c.clone(), fits, settings, dir: dir.clone(), step: i, parent: done.last().map(|f| f.cand.name.clone()) }),
+            None => {
+                if opts.shard.is_none() {
+                    return Ok(Outcome::Waiting { step: i, candidates: vec![c.name.clone()], fitted: false });
+                }
+                waiting = true;
+            }
+        }
         prev = Some(dir);
-        all.push((c, fits, settings));
     }
-    if opts.shard.is_some() {
-        return Ok(None);
+    if waiting {
+        return Ok(Outcome::Waiting { step: 0, candidates: cands.iter().map(|c| c.name.clone()).collect(), fitted: true });
     }
+    let all: Vec<usize> = (0..done.len()).collect();
+    let mut entries = entries_of(ds, plane, &done, opts)?;
+    let fits: Vec<&[TrialFit]> = done.iter().map(|f| f.fits.as_slice()).collect();
+    let bic = totals_over(&mut entries, &fits, &all);
+    let n_params: Vec<usize> = entries.iter().map(|e| e.totals.n_params_per_trial).collect();
+    let chosen = entries[best_of(&all, &bic, &n_params)].name.clone();
+    let chosen_fits = chosen.clone();
+    finish(ds, plane, entries, Vec::new(), Vec::new(), chosen, chosen_fits, None, opts)
+}
+
+fn user_candidates(paths: &[PathBuf]) -> Result<Vec<Candidate>> {
+    let mut v: Vec<Candidate> = Vec::new();
+    for p in paths {
+        let template = ModelFile::load(p)?;
+        let name = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "model".into());
+        if v.iter().any(|c| c.name == name) || name == "templates" || name == "chosen" {
+            return Err(Error::Invalid(format!(
+                "--models: two candidates named `{name}` (or a reserved name, `templates` or `chosen`); expected distinct file names"
+            )));
+        }
+        v.push(Candidate { name, description: format!("model file {}", p.display()), template });
+    }
+    if v.is_empty() {
+        return Err(Error::Invalid("--models names no file; expected A.json,B.json,...".into()));
+    }
+    Ok(v)
+}
+
+fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Observer) -> Result<Outcome> {
+    let skipped: Skipped = Mechanism::ALL.iter().filter_map(|m| m.offered(plane, ds).err().map(|why| (m.name().to_string(), why))).collect();
+    let offered: Vec<Mechanism> = Mechanism::ALL.iter().copied().filter(|m| m.offered(plane, ds).is_ok()).collect();
+    let cand_of = |set: &[Mechanism]| Candidate {
+        name: mechanisms::structure_name(set),
+        description: mechanisms::describe(set, plane),
+        template: mechanisms::template(set, plane),
+    };
+    let mut done: Vec<Fitted> = Vec::new();
+    // Step 0: the base model, `occufit fit`'s own fit.
+    let base = cand_of(&[]);
+    let tfile = opts.out_dir.join("templates").join("base.json");
+    let base_settings = settings_of(&base, opts, &tfile)?;
+    let dir = opts.out_dir.join(&base.name);
+    match fit_candidate(ds, &base, &base_settings, &dir, opts, "step 0:", obs)? {
+        Some(fits) => done.push(Fitted { cand: base, fits, settings: base_settings, dir, step: 0, parent: None }),
+        None => return Ok(Outcome::Waiting { step: 0, candidates: vec!["base".into()], fitted: opts.shard.is_some() }),
+    }
+    let mut current: Vec<Mechanism> = Vec::new();
+    let mut cur_idx = 0usize;
+    let mut steps: Vec<Step> = Vec::new();
+    // Each candidate's entry, computed once; its AIC and BIC are those of the comparison of
+    // the step that fitted it (the base model's: of step 1).
+    let mut entries: Vec<CandidateEntry> = entries_of(ds, plane, &done, opts)?;
+    let mut dropped: Vec<Mechanism> = Vec::new();
+    for step in 1.. {
+        let options: Vec<Mechanism> =
+            offered.iter().copied().filter(|m| !current.contains(m) && !dropped.contains(m) && m.requires().iter().all(|r| current.contains(r))).collect();
+        if options.is_empty() {
+            break;
+        }
+        let mut tried = Vec::new();
+        let mut missing = Vec::new();
+        for m in &options {
+            let mut set = current.clone();
+            set.push(*m);
+            let c = cand_of(&set);
+            let tfile = opts.out_dir.join("templates").join(format!("{}.json", c.name));
+            let mut settings = screening_settings(&settings_of(&c, opts, &tfile)?);
+            settings.warm_from = Some(done[cur_idx].dir.clone());
+            let dir = opts.out_dir.join(&c.name);
+            match fit_candidate(ds, &c, &settings, &dir, opts, &format!("step {step}:"), obs)? {
+                Some(fits) => {
+                    tried.push(done.len());
+                    done.push(Fitted { cand: c, fits, settings, dir, step, parent: Some(done[cur_idx].cand.name.clone()) });
+                }
+                None => missing.push(c.name),
+            }
+        }
+        if !missing.is_empty() {
+            return Ok(Outcome::Waiting { step, candidates: missing, fitted: opts.shard.is_some() });
+        }
+        entries.extend(entries_of(ds, plane, &done[entries.len()..], opts)?);
+        // The step's comparison: the structure and its children (the common effective sample
+        // sizes come from the best-fitting of them).
+        let mut set = vec![cur_idx];
+        set.extend(&tried);
+        let mut sub: Vec<CandidateEntry> = set.iter().map(|&i| entries[i].clone()).collect();
+        let sub_fits: Vec<&[TrialFit]> = set.iter().map(|&i| done[i].fits.as_slice()).collect();
+        common_criteria(&mut sub, &sub_fits);
+        for (k, &i) in set.iter().enumerate() {
+            if k > 0 || step == 1 {
+                entries[i].trials = sub[k].trials.clone();
+                entries[i].totals.aic = sub[k].totals.aic;
+                entries[i].totals.bic = sub[k].totals.bic;
+            }
+        }
+        let from_bic = sub[0].totals.bic;
+        let tb: Vec<f64> = sub[1..].iter().map(|e| e.totals.bic).collect();
+        let tn: Vec<usize> = sub[1..].iter().map(|e| e.totals.n_params_per_trial).collect();
+        let best = best_of(&tried, &tb, &tn);
+        let delta = entries[best].totals.bic - from_bic;
+        let accepted = delta < -BIC_SUPPORT;
+        // A mechanism that lowered the criterion not at all is not tried again.
+        for (k, m) in options.iter().enumerate() {
+            if tb[k] >= from_bic {
+                dropped.push(*m);
+            }
+        }
+        steps.push(Step {
+            step,
+            from: done[cur_idx].cand.name.clone(),
+            from_bic,
+            tried: tried.iter().zip(&tb).map(|(&i, &b)| (done[i].cand.name.clone(), b)).collect(),
+            best: done[best].cand.name.clone(),
+            delta_bic: delta,
+            accepted,
+        });
+        if !accepted {
+            break;
+        }
+        current.push(options[tried.iter().position(|&i| i == best).unwrap_or(0)]);
+        cur_idx = best;
+    }
+    let chosen = done[cur_idx].cand.name.clone();
+    let fits_name = chosen.clone();
+    finish(ds, plane, entries, skipped, steps, chosen, fits_name, None, opts)
+}
+
+/// Every fitted candidate's entry (in order) and the fits behind them.
+fn entries_of(ds: &Dataset, plane: Plane, done: &[Fitted], opts: &CompareOptions) -> Result<Vec<CandidateEntry>> {
     let pool = match opts.threads {
         Some(n) => Some(rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build().map_err(|e| Error::Invalid(format!("cannot start {n} threads: {e}")))?),
         None => None,
     };
-    let build = || -> Result<Vec<CandidateEntry>> { all.iter().map(|(c, fits, s)| candidate_entry(ds, plane, c, fits, s, &opts.out_dir)).collect() };
-    let entries = match &pool {
-        Some(p) => p.install(build)?,
-        None => build()?,
+    let build = || -> Result<Vec<CandidateEntry>> {
+        done.iter()
+            .map(|f| {
+                let mut e = candidate_entry(ds, plane, &f.cand, &f.fits, &f.settings, &opts.out_dir, &f.dir)?;
+                e.step = f.step;
+                e.parent = f.parent.clone();
+                Ok(e)
+            })
+            .collect()
     };
-    let mut entries = entries;
-    common_criteria(&mut entries, &all.iter().map(|(_, f, _)| f.as_slice()).collect::<Vec<_>>());
-    mark_eligible(&mut entries);
-    let chosen = choose(&entries);
+    match &pool {
+        Some(p) => p.install(build),
+        None => build(),
+    }
+}
+
+/// Write `compare.json` and `compare.csv`.
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    ds: &Dataset,
+    plane: Plane,
+    entries: Vec<CandidateEntry>,
+    skipped: Skipped,
+    steps: Vec<Step>,
+    chosen: String,
+    chosen_fits_dir: String,
+    final_fits: Option<CandidateEntry>,
+    opts: &CompareOptions,
+) -> Result<Outcome> {
     let file = CompareFile {
         dataset: ds.name.clone(),
         plane,
         candidates: entries,
         skipped,
+        steps,
         chosen,
+        chosen_fits_dir,
+        final_fits,
         rule: RULE.into(),
         information_formula: COMPARISON_CRITERIA.into(),
         prediction_definition: "for a trial whose subject (subject.id) has other trials: its fitted model (gains, Tr, every fitted block) run under each other trial's pulse with that trial's onset, scored by the spec's cost on that trial's window; nothing refitted".into(),
+        belt_force_check_definition: BELT_CHECK.into(),
         rated_channels: format!("a channel is rated when its measured peak |angle| over the fit window is at least {MIN_RATED_PEAK_DEG} deg; ISO/TS 18571 over the fit window, valid samples"),
         occufit_version: env!("CARGO_PKG_VERSION").into(),
     };
     crate::io::write_json_atomic(&opts.out_dir.join("compare.json"), &file)?;
     crate::io::write_atomic(&opts.out_dir.join("compare.csv"), compare_csv(&file).as_bytes())?;
-    Ok(Some(file))
+    Ok(Outcome::Done(Box::new(file)))
 }
 
+/// How a recorded belt force is compared with a candidate's, as written into `compare.json`.
+pub const BELT_CHECK: &str = "for a candidate with a belt and a trial that records belt_force_kN: the fitted model's belt force over the fit window against the recording (RMSE in kN, peaks, ISO/TS 18571); a check of the prediction, not part of the criterion (unless --fit-belt-force, the fits do not see the belt force)";
+
 /// How the comparison's AIC and BIC are computed, as written into `compare.json`.
-pub const COMPARISON_CRITERIA: &str = "per trial and angle channel c: sigma_c^2 = each candidate's own mean squared residual; n_eff_c = the AR(1) effective sample size n_c (1 - rho_c)/(1 + rho_c) of the residuals of the candidate that fits that trial best (lowest cost), the same for every candidate, so that the likelihoods are comparable (a candidate's own n_eff shrinks with a smooth misfit and would reward it); ln L = sum_c -n_eff_c/2 (ln(2 pi sigma_c^2) + 1); k = fitted parameters + one variance per channel; AIC = 2k - 2 ln L; BIC = k ln(sum_c n_eff_c) - 2 ln L; totals are sums over the trials";
+pub const COMPARISON_CRITERIA: &str = "over the angle channels only, the same data for every candidate (a recorded belt force is not part of the criterion): per trial and angle channel c: sigma_c^2 = each candidate's own mean squared residual; n_eff_c = the AR(1) effective sample size n_c (1 - rho_c)/(1 + rho_c) of the residuals of the candidate whose angles fit that trial best (lowest sum of w_c RMSE_c / max(peak_c, 1 deg) over the angle channels), the same for every candidate, so that the likelihoods are comparable (a candidate's own n_eff shrinks with a smooth misfit and would reward it); ln L = sum_c -n_eff_c/2 (ln(2 pi sigma_c^2) + 1); k = fitted parameters + one variance per angle channel; AIC = 2k - 2 ln L; BIC = k ln(sum_c n_eff_c) - 2 ln L; totals are sums over the trials";
+
+/// The angle channels of a fit's information (its belt-force channel left out), in order.
+fn angle_information(f: &TrialFit) -> Option<Vec<crate::fit::identify::ChannelInformation>> {
+    let info = f.record.information.as_ref()?;
+    let n_seg = f.model.segments.len();
+    Some(info.channels.iter().enumerate().filter(|(i, c)| c.name.as_deref().map_or(*i < n_seg, |n| n != BELT_CHANNEL)).map(|(_, c)| c.clone()).collect())
+}
+
+/// A fit's cost over its angle channels alone (the spec's cost without a belt-force channel).
+pub fn angle_cost(f: &crate::fit::FitRecord) -> f64 {
+    f.channels.iter().filter(|c| c.name != BELT_CHANNEL).map(|c| c.weight * c.rmse_deg / c.peak_measured_deg.abs().max(1.0)).sum()
+}
 
 /// Recompute every trial's AIC and BIC with the common effective sample sizes of
 /// [`COMPARISON_CRITERIA`] and the totals from them. `fits[c]` are candidate c's fits in the
@@ -377,17 +715,17 @@ pub const COMPARISON_CRITERIA: &str = "per trial and angle channel c: sigma_c^2 
 fn common_criteria(entries: &mut [CandidateEntry], fits: &[&[TrialFit]]) {
     let n_trials = entries.first().map(|e| e.trials.len()).unwrap_or(0);
     for t in 0..n_trials {
-        let best = (0..entries.len()).min_by(|&a, &b| entries[a].trials[t].cost.total_cmp(&entries[b].trials[t].cost)).unwrap_or(0);
-        let Some(info) = fits[best].get(t).and_then(|f| f.record.information.clone()) else { continue };
-        let n_eff: Vec<f64> = info.channels.iter().map(|c| c.n_effective).collect();
+        let best = (0..entries.len()).min_by(|&a, &b| entries[a].trials[t].angle_cost.total_cmp(&entries[b].trials[t].angle_cost)).unwrap_or(0);
+        let Some(info) = fits[best].get(t).and_then(angle_information) else { continue };
+        let n_eff: Vec<f64> = info.iter().map(|c| c.n_effective).collect();
         let n_sum: f64 = n_eff.iter().sum();
         for (e, f) in entries.iter_mut().zip(fits) {
-            let Some(own) = f.get(t).and_then(|f| f.record.information.clone()) else { continue };
-            if own.channels.len() != n_eff.len() {
+            let Some(own) = f.get(t).and_then(angle_information) else { continue };
+            if own.len() != n_eff.len() {
                 continue;
             }
-            let ll: f64 = own.channels.iter().zip(&n_eff).map(|(c, &ne)| -0.5 * ne * ((2.0 * std::f64::consts::PI * c.variance_deg2).ln() + 1.0)).sum();
-            let k = own.k as f64;
+            let ll: f64 = own.iter().zip(&n_eff).map(|(c, &ne)| -0.5 * ne * ((2.0 * std::f64::consts::PI * c.variance_deg2).ln() + 1.0)).sum();
+            let k = (e.trials[t].n_params + own.len()) as f64;
             e.trials[t].aic = 2.0 * k - 2.0 * ll;
             e.trials[t].bic = k * n_sum.max(1.0).ln() - 2.0 * ll;
         }
@@ -396,38 +734,6 @@ fn common_criteria(entries: &mut [CandidateEntry], fits: &[&[TrialFit]]) {
         e.totals.aic = e.trials.iter().map(|t| t.aic).sum();
         e.totals.bic = e.trials.iter().map(|t| t.bic).sum();
     }
-}
-
-/// Mark the candidates that add a parameter at a bound in more than [`MAX_AT_BOUND_SHARE`] of
-/// the trials as not eligible ([`RULE`]).
-pub fn mark_eligible(entries: &mut [CandidateEntry]) {
-    for i in 1..entries.len() {
-        let before: Vec<String> = entries[i - 1].free.clone();
-        let n = entries[i].trials.len().max(1) as f64;
-        let mut why = Vec::new();
-        for p in entries[i].free.iter().filter(|p| !before.contains(p)) {
-            let k = entries[i].trials.iter().filter(|t| t.at_bound.contains(p)).count();
-            if k as f64 > MAX_AT_BOUND_SHARE * n {
-                why.push(format!("{p} at a bound in {k} of {} trials", entries[i].trials.len()));
-            }
-        }
-        if !why.is_empty() {
-            entries[i].eligible = false;
-            entries[i].ineligible_because = Some(why.join("; "));
-        }
-    }
-}
-
-/// The chosen candidate by [`RULE`].
-pub fn choose(entries: &[CandidateEntry]) -> String {
-    let min = entries.iter().filter(|e| e.eligible).map(|e| e.totals.bic).fold(f64::INFINITY, f64::min);
-    let mut best: Option<&CandidateEntry> = None;
-    for e in entries.iter().filter(|e| e.eligible) {
-        if e.totals.bic <= min + BIC_TIE && best.is_none_or(|b| e.totals.n_params_per_trial < b.totals.n_params_per_trial) {
-            best = Some(e);
-        }
-    }
-    best.map(|b| b.name.clone()).unwrap_or_default()
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -450,6 +756,8 @@ struct Window {
     measured: Vec<Vec<Option<f64>>>,
     simulated: Vec<Vec<f64>>,
     names: Vec<String>,
+    /// The recorded belt force (valid samples) and the model's, kN, when both exist.
+    belt: Option<(Vec<Option<f64>>, Vec<f64>)>,
 }
 
 fn simulate_window(trial: &crate::data::Trial, plane: Plane, model: &ModelFile, onset_s: f64, window_s: f64) -> Result<Window> {
@@ -470,7 +778,11 @@ fn simulate_window(trial: &crate::data::Trial, plane: Plane, model: &ModelFile, 
         simulated.push(sim.angles_deg[k].clone());
         names.push(col.clone());
     }
-    Ok(Window { times, measured, simulated, names })
+    let belt = match (&trial.belt_force_kn, sim.belt_force_kn) {
+        (Some(rec), Some(b)) => Some((rec[r.clone()].to_vec(), b)),
+        _ => None,
+    };
+    Ok(Window { times, measured, simulated, names, belt })
 }
 
 /// The spec's cost of a window (all weights 1).
@@ -492,7 +804,30 @@ fn window_cost(w: &Window) -> f64 {
     c
 }
 
-fn candidate_entry(ds: &Dataset, plane: Plane, c: &Candidate, fits: &[TrialFit], settings: &FitSettings, out: &Path) -> Result<CandidateEntry> {
+fn belt_check(w: &Window, fitted: bool) -> Option<BeltCheck> {
+    let (rec, sim) = w.belt.as_ref()?;
+    let (mut tt, mut ty, mut cy) = (Vec::new(), Vec::new(), Vec::new());
+    for (i, y) in rec.iter().enumerate() {
+        if let Some(y) = y {
+            tt.push(w.times[i]);
+            ty.push(*y);
+            cy.push(sim[i]);
+        }
+    }
+    if ty.len() < 2 {
+        return None;
+    }
+    let rmse = (ty.iter().zip(&cy).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() / ty.len() as f64).sqrt();
+    Some(BeltCheck {
+        rmse_kn: rmse,
+        peak_measured_kn: ty.iter().fold(0.0f64, |a, v| a.max(v.abs())),
+        peak_simulated_kn: cy.iter().fold(0.0f64, |a, v| a.max(v.abs())),
+        iso18571: rate((&tt, &ty), (&tt, &cy)).ok().map(|r| r.overall),
+        fitted,
+    })
+}
+
+fn candidate_entry(ds: &Dataset, plane: Plane, c: &Candidate, fits: &[TrialFit], settings: &FitSettings, out: &Path, dir: &Path) -> Result<CandidateEntry> {
     use rayon::prelude::*;
     let by_id: BTreeMap<&str, &TrialFit> = fits.iter().map(|f| (f.record.trial_id.as_str(), f)).collect();
     let trials: Vec<TrialEntry> = fits
@@ -542,18 +877,22 @@ fn candidate_entry(ds: &Dataset, plane: Plane, c: &Candidate, fits: &[TrialFit],
                 }
                 None => None,
             };
-            let info = r.information.clone().unwrap_or_else(|| crate::fit::identify::information_criteria(&[], r.parameters.len()));
+            let info = r.information.clone().unwrap_or_else(|| crate::fit::identify::information_criteria(&[], &[], r.parameters.len()));
+            let fitted_belt = r.channels.iter().any(|c| c.name == BELT_CHANNEL);
             Ok(TrialEntry {
                 trial_id: r.trial_id.clone(),
                 subject_id: trial.subject.id.clone(),
                 cost: r.cost,
+                angle_cost: angle_cost(r),
                 channels,
                 n_params: r.parameters.len(),
                 at_bound: r.parameters.iter().filter(|p| p.at_bound).map(|p| p.name.clone()).collect(),
+                at_limit: r.parameters.iter().filter(|p| p.at_limit).map(|p| p.name.clone()).collect(),
                 identified: r.parameters.iter().filter(|p| p.identified).map(|p| p.name.clone()).collect(),
                 aic: info.aic,
                 bic: info.bic,
                 prediction,
+                belt_force_check: belt_check(&w, fitted_belt),
             })
         })
         .collect::<Result<_>>()?;
@@ -585,20 +924,26 @@ fn candidate_entry(ds: &Dataset, plane: Plane, c: &Candidate, fits: &[TrialFit],
         median_cost: median(&mut costs),
         channels,
         at_bound_fraction: trials.iter().map(|t| t.at_bound.len()).sum::<usize>() as f64 / n_all.max(1) as f64,
+        at_limit_fraction: trials.iter().map(|t| t.at_limit.len()).sum::<usize>() as f64 / n_all.max(1) as f64,
         identified_fraction: trials.iter().map(|t| t.identified.len()).sum::<usize>() as f64 / n_all.max(1) as f64,
         prediction_mean_cost: (!preds.is_empty()).then(|| preds.iter().sum::<f64>() / preds.len() as f64),
         prediction_trials: preds.len(),
+        belt_force_check: {
+            let mut rm: Vec<f64> = trials.iter().filter_map(|t| t.belt_force_check.as_ref().map(|b| b.rmse_kn)).collect();
+            let mut iso: Vec<f64> = trials.iter().filter_map(|t| t.belt_force_check.as_ref().map(|b| b.iso18571.unwrap_or(0.0))).collect();
+            (!rm.is_empty()).then(|| BeltTotals { trials: rm.len(), median_rmse_kn: median(&mut rm), median_iso18571: median(&mut iso) })
+        },
     };
     Ok(CandidateEntry {
         name: c.name.clone(),
         description: c.description.clone(),
         template_file: out.join("templates").join(format!("{}.json", c.name)).display().to_string(),
-        fits_dir: out.join(&c.name).display().to_string(),
+        fits_dir: dir.display().to_string(),
         free: settings.free.iter().map(|f| f.path.clone()).collect(),
         trials,
         totals,
-        eligible: true,
-        ineligible_because: None,
+        step: 0,
+        parent: None,
     })
 }
 

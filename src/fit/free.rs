@@ -99,11 +99,184 @@ pub fn lookup<'a>(json: &'a mut Value, path: &str) -> std::result::Result<&'a mu
     Ok(cur)
 }
 
+/// Time constants and delays below this, s, are no lag or delay at all when fitted: their effect
+/// on recordings sampled at 1 kHz or less is below the marker noise, and the integrator's step,
+/// bounded by twice the shortest lag and by the delay, would become the cost of the fit. With a
+/// lower search bound of 0 the no-effect value (0) is then reachable exactly.
+pub const MIN_EFFECTIVE_TIME_S: f64 = 1e-3;
+
+/// Whether the number at `path` is an activation time constant or the neural delay.
+pub fn is_time_constant(path: &str) -> bool {
+    path.ends_with("_tau_s") || path == "controller.neural_delay_s"
+}
+
+/// The value a fitted free parameter takes in the model: `v`, except that a time constant or
+/// delay below [`MIN_EFFECTIVE_TIME_S`] is 0.
+pub fn effective_value(path: &str, v: f64) -> f64 {
+    if is_time_constant(path) && v.abs() < MIN_EFFECTIVE_TIME_S {
+        0.0
+    } else {
+        v
+    }
+}
+
+/// A contact or belt stiffness searched up to at least this, N/m, is rigid at its upper bound:
+/// under the whole occupant's weight (about 700 N) it yields less than 3.5 mm, below what
+/// markers resolve, so a fit there says "as stiff as a wall", a physical limit.
+pub const RIGID_N_PER_M: f64 = 2e5;
+
+/// Whether `p`'s lower and upper search bounds are physical limits of the number: 0 for the
+/// non-negative numbers of the blocks (stiffness, cubic stiffness, damping, lags, the delay,
+/// gaps, slack), 0 and 1 for a reference weight, an upper bound of at least [`RIGID_N_PER_M`]
+/// for a contact's or the belt's stiffness. Other bounds are the search's own.
+pub fn physical_limits(p: &FreeParam) -> [bool; 2] {
+    let path = p.path.as_str();
+    let last = path.rsplit('.').next().unwrap_or(path);
+    let weight = path.starts_with("controller.reference_weights");
+    let nonneg = weight
+        || is_time_constant(path)
+        || last.starts_with("stiffness_")
+        || last.starts_with("cubic_")
+        || last.starts_with("damping_")
+        || last == "gap_m"
+        || last == "slack_m";
+    let lo = nonneg && p.bounds[0] == 0.0;
+    let rigid = (path.starts_with("contacts.") || path.starts_with("belt.")) && last == "stiffness_n_per_m" && p.bounds[1] >= RIGID_N_PER_M;
+    let hi = (weight && p.bounds[1] == 1.0) || rigid;
+    [lo, hi]
+}
+
+/// The number at `path` of a typed model file, for the paths of the blocks' numbers
+/// (`controller.neural_delay_s`, `controller.activation.*_tau_s`,
+/// `controller.reference_weights.<i>`, `passive.<joint>.*`, `contacts.<name>.*`, `belt.*`,
+/// `segments.<segment>.*`, `gravity_mps2`), list entries selected as [`lookup`] does; `None` for
+/// any other path (or a block the model lacks), which [`with_values`] then reaches through the
+/// model's JSON. Setting a number here gives the same model as [`with_values`], without the JSON
+/// round trip that was a third of a rich fit's time.
+pub fn typed_number_mut<'a>(m: &'a mut ModelFile, path: &str) -> Option<&'a mut f64> {
+    use crate::modelfile::SegmentRef;
+    let mut it = path.split('.');
+    let first = it.next()?;
+    let matches = |r: &SegmentRef, key: &str, pos: usize| match r {
+        SegmentRef::Name(n) => n == key,
+        SegmentRef::Index(_) => key.parse::<usize>() == Ok(pos),
+    };
+    let pick = |key: &str, len: usize, hit: &dyn Fn(usize) -> bool| -> Option<usize> {
+        match key.parse::<usize>() {
+            Ok(i) if i < len => Some(i),
+            Ok(_) => None,
+            Err(_) => (0..len).find(|&i| hit(i)),
+        }
+    };
+    let out: &mut f64 = match first {
+        "gravity_mps2" => &mut m.gravity_mps2,
+        "controller" => {
+            let c = &mut m.controller;
+            match it.next()? {
+                "neural_delay_s" => c.neural_delay_s.as_mut()?,
+                "activation" => {
+                    let a = c.activation.as_mut()?;
+                    match it.next()? {
+                        "excitation_tau_s" => &mut a.excitation_tau_s,
+                        "activation_tau_s" => &mut a.activation_tau_s,
+                        _ => return None,
+                    }
+                }
+                "reference_weights" => {
+                    let w = c.reference_weights.as_mut()?;
+                    let i: usize = it.next()?.parse().ok()?;
+                    w.get_mut(i)?
+                }
+                _ => return None,
+            }
+        }
+        "passive" => {
+            let v = m.passive.as_mut()?;
+            let key = it.next()?;
+            let i = pick(key, v.len(), &|i| matches(&v[i].joint, key, usize::MAX))?;
+            let j = &mut v[i];
+            match it.next()? {
+                "stiffness_nm_per_rad" => &mut j.stiffness_nm_per_rad,
+                "cubic_nm_per_rad3" => &mut j.cubic_nm_per_rad3,
+                "damping_nms_per_rad" => &mut j.damping_nms_per_rad,
+                _ => return None,
+            }
+        }
+        "contacts" => {
+            let v = m.contacts.as_mut()?;
+            let key = it.next()?;
+            let i = pick(key, v.len(), &|i| v[i].name.as_deref() == Some(key) || (v[i].name.is_none() && matches(&v[i].segment, key, usize::MAX)))?;
+            let c = &mut v[i];
+            match it.next()? {
+                "at_m" => &mut c.at_m,
+                "offset_m" => &mut c.offset_m,
+                "toward_deg" => &mut c.toward_deg,
+                "gap_m" => &mut c.gap_m,
+                "stiffness_n_per_m" => &mut c.stiffness_n_per_m,
+                "damping_ns_per_m" => &mut c.damping_ns_per_m,
+                _ => return None,
+            }
+        }
+        "belt" => {
+            let b = m.belt.as_mut()?;
+            match it.next()? {
+                "at_m" => &mut b.at_m,
+                "offset_m" => &mut b.offset_m,
+                "stiffness_n_per_m" => &mut b.stiffness_n_per_m,
+                "damping_ns_per_m" => &mut b.damping_ns_per_m,
+                "slack_m" => &mut b.slack_m,
+                _ => return None,
+            }
+        }
+        "segments" => {
+            let v = &mut m.segments;
+            let key = it.next()?;
+            let i = pick(key, v.len(), &|i| v[i].name == key)?;
+            let sgm = &mut v[i];
+            match it.next()? {
+                "mass_kg" => &mut sgm.mass_kg,
+                "length_m" => &mut sgm.length_m,
+                "com_m" => &mut sgm.com_m,
+                "inertia_kgm2" => &mut sgm.inertia_kgm2,
+                "initial_angle_deg" => &mut sgm.initial_angle_deg,
+                _ => return None,
+            }
+        }
+        _ => return None,
+    };
+    if it.next().is_some() {
+        return None;
+    }
+    Some(out)
+}
+
+/// Whether every free parameter of `free` is reached by [`typed_number_mut`] on `template`.
+pub fn all_typed(template: &ModelFile, free: &[FreeParam]) -> bool {
+    let mut m = template.clone();
+    free.iter().all(|f| typed_number_mut(&mut m, &f.path).is_some())
+}
+
+/// [`with_values`] on the typed template (every path reached by [`typed_number_mut`], see
+/// [`all_typed`]): the same model, validated the same way.
+pub fn with_values_typed(template: &ModelFile, free: &[FreeParam], values: &[f64]) -> std::result::Result<ModelFile, String> {
+    let mut m = template.clone();
+    for (f, &v) in free.iter().zip(values) {
+        let v = effective_value(&f.path, v);
+        if !v.is_finite() {
+            return Err(format!("{} = {v} is not finite", f.path));
+        }
+        *typed_number_mut(&mut m, &f.path).ok_or_else(|| format!("{}: no such number", f.path))? = v;
+    }
+    m.validate(Path::new("<candidate>")).map_err(|e| e.to_string())?;
+    Ok(m)
+}
+
 /// A template's JSON with the free parameters set: the model it stands for, or the reason the
 /// values make no valid model file.
 pub fn with_values(template_json: &Value, free: &[FreeParam], values: &[f64]) -> std::result::Result<ModelFile, String> {
     let mut json = template_json.clone();
     for (f, &v) in free.iter().zip(values) {
+        let v = effective_value(&f.path, v);
         *lookup(&mut json, &f.path)? = serde_json::Number::from_f64(v).map(Value::Number).ok_or_else(|| format!("{} = {v} is not finite", f.path))?;
     }
     let m: ModelFile = serde_json::from_value(json).map_err(|e| e.to_string())?;
@@ -129,5 +302,33 @@ mod tests {
         assert_eq!(m2.segments[1].mass_kg, 9.5);
         assert!(with_values(&j, &free, &[-1.0]).is_err(), "a negative mass is refused by the model file's validation");
         assert!(free[0].log_scale());
+    }
+
+    #[test]
+    fn typed_setter_gives_the_json_round_trips_model() {
+        let mut m = crate::modelfile::example_model(Plane::Sagittal);
+        m.contacts.as_mut().unwrap()[0].name = None;
+        let j = serde_json::to_value(&m).unwrap();
+        let paths = [
+            "controller.neural_delay_s",
+            "controller.activation.excitation_tau_s",
+            "controller.reference_weights.1",
+            "passive.head.damping_nms_per_rad",
+            "passive.0.stiffness_nm_per_rad",
+            "contacts.0.stiffness_n_per_m",
+            "belt.slack_m",
+            "segments.head.mass_kg",
+        ];
+        let free: Vec<FreeParam> = paths.iter().map(|p| FreeParam { path: p.to_string(), bounds: [0.0, 1.0] }).collect();
+        assert!(all_typed(&m, &free));
+        let vals = [0.0005, 0.013, 0.7, 1.25, 99.0, 12345.0, 0.02, 8.5];
+        let a = with_values(&j, &free, &vals).unwrap();
+        let b = with_values_typed(&m, &free, &vals).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(b.controller.neural_delay_s, Some(0.0), "a delay below 1 ms is none");
+        assert!(with_values_typed(&m, &free, &[0.0, 0.0, 1.5, 0.0, 0.0, 0.0, 0.0, 8.0]).is_err(), "a weight above 1 is refused");
+        let mut mm = m.clone();
+        assert!(typed_number_mut(&mut mm, "segments.neck.mass_kg").is_none());
+        assert!(typed_number_mut(&mut mm, "controller.gains.0.kp_low").is_none());
     }
 }

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 pub const INTERVAL_METHOD: &str = "local linearisation at the optimum in ln(gain) and Tr; per-channel Gaussian residual variance from the fit; AR(1) effective-sample-size correction from each channel's lag-1 residual autocorrelation; Fisher information from central-difference Jacobians; 95 % = +-1.96 se, mapped back and intersected with the search bounds";
 /// The rule for `identified`, as written into every fit file (`identified_rule`).
 pub const IDENTIFIED_RULE: &str =
-    "identified = not within 0.5 % (of the search range, in search coordinates) of a bound AND the unclipped 95 % interval half-width <= 20 % of the value";
+    "identified = not within 0.5 % (of the search range, in search coordinates) of a bound AND the unclipped 95 % interval half-width <= 20 % of the value; at such a bound a parameter is at_limit when the bound is a physical limit of it (0 for a stiffness, damping, lag or delay, 0 or 1 for a reference weight, the rigid end of a contact or belt stiffness), at_bound otherwise";
 
 /// Relative half-width threshold of the rule.
 pub const MAX_REL_HALF_WIDTH: f64 = 0.2;
@@ -49,8 +49,16 @@ pub struct ParameterReport {
     pub se_natural: f64,
     /// Unclipped 95 % half-width relative to the value.
     pub rel_half_width_95: f64,
-    /// `true` when the optimum lies within 0.5 % of the search range (unit coordinate) of a bound.
+    /// `true` when the optimum lies within 0.5 % of the search range (unit coordinate) of a
+    /// search bound that is not a physical limit of the parameter (an arbitrary end of the
+    /// search: the data may want a value beyond it).
     pub at_bound: bool,
+    /// `true` when the optimum lies at a bound that is a physical limit of the parameter (a
+    /// stiffness, damping, lag or delay of 0, a reference weight of 0 or 1, a contact stiffness
+    /// at the rigid end, see `fit::free::physical_limits`): a legitimate estimate, the mechanism
+    /// off or at its extreme, not a search that stopped short.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub at_limit: bool,
     /// `true` when not at a bound and `rel_half_width_95` is at most [`MAX_REL_HALF_WIDTH`].
     pub identified: bool,
 }
@@ -153,7 +161,10 @@ pub fn identify<const N: usize>(problem: &TrialProblem<N>, unit: &[f64], names: 
         let zh = z0[i] + 1.96 * se_fin;
         let (ul, uh) = (sp.value_from_natural(i, zl.max(lo)), sp.value_from_natural(i, zh.min(hi)));
         let rel = if sp.layout.kind(i).is_log() { (1.96 * se_fin).min(700.0).sinh() } else { 1.96 * se_fin / v.abs().max(1e-12) };
-        let at_bound = unit[i] <= AT_BOUND_UNIT || unit[i] >= 1.0 - AT_BOUND_UNIT;
+        let (lo_end, hi_end) = (unit[i] <= AT_BOUND_UNIT, unit[i] >= 1.0 - AT_BOUND_UNIT);
+        let [lo_limit, hi_limit] = sp.physical_limits(i);
+        let at_limit = (lo_end && lo_limit) || (hi_end && hi_limit);
+        let at_bound = (lo_end || hi_end) && !at_limit;
         params.push(ParameterReport {
             name: names[i].clone(),
             value: v,
@@ -162,7 +173,8 @@ pub fn identify<const N: usize>(problem: &TrialProblem<N>, unit: &[f64], names: 
             se_natural: se_fin,
             rel_half_width_95: rel.min(1e6),
             at_bound,
-            identified: !at_bound && rel <= MAX_REL_HALF_WIDTH,
+            at_limit,
+            identified: !at_bound && !at_limit && rel <= MAX_REL_HALF_WIDTH,
         });
     }
     let corr = (0..p)
@@ -215,20 +227,25 @@ pub struct InformationCriteria {
 /// One channel's part of [`InformationCriteria`].
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ChannelInformation {
+    /// The channel's name (`torso_pitch_deg`, `belt_force_kN`; absent in files of occufit
+    /// before 0.3, whose channels are the angles in segment order, then the belt force).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
     /// Residual variance `sum(r^2)/n_c`, deg^2.
     pub variance_deg2: f64,
     /// Effective samples `n_c (1 - rho_c)/(1 + rho_c)`.
     pub n_effective: f64,
 }
 
-/// The information criteria of residuals `residuals_deg` (one list per channel) of a fit with
-/// `n_params` fitted parameters. Channels with fewer than two residuals are left out.
-pub fn information_criteria(residuals_deg: &[Vec<f64>], n_params: usize) -> InformationCriteria {
+/// The information criteria of residuals `residuals_deg` (one list per channel, named by
+/// `names` where given) of a fit with `n_params` fitted parameters. Channels with fewer than two
+/// residuals are left out.
+pub fn information_criteria(residuals_deg: &[Vec<f64>], names: &[String], n_params: usize) -> InformationCriteria {
     let mut ll = 0.0;
     let mut n_eff = 0.0;
     let mut channels = 0;
     let mut per = Vec::new();
-    for r in residuals_deg {
+    for (c, r) in residuals_deg.iter().enumerate() {
         if r.len() < 2 {
             continue;
         }
@@ -238,7 +255,7 @@ pub fn information_criteria(residuals_deg: &[Vec<f64>], n_params: usize) -> Info
         let ne = n * (1.0 - rho) / (1.0 + rho);
         ll += -0.5 * ne * ((2.0 * std::f64::consts::PI * s2).ln() + 1.0);
         n_eff += ne;
-        per.push(ChannelInformation { variance_deg2: s2, n_effective: ne });
+        per.push(ChannelInformation { name: names.get(c).cloned(), variance_deg2: s2, n_effective: ne });
         channels += 1;
     }
     let k = n_params + channels;
@@ -261,7 +278,7 @@ mod information_tests {
     fn white_residuals_give_the_textbook_likelihood() {
         // Alternating residuals have lag-1 autocorrelation -1, clamped to 0: n_eff = n.
         let r: Vec<f64> = (0..100).map(|i| if i % 2 == 0 { 0.5 } else { -0.5 }).collect();
-        let ic = information_criteria(&[r], 3);
+        let ic = information_criteria(&[r], &[], 3);
         let expect = -50.0 * ((2.0 * std::f64::consts::PI * 0.25).ln() + 1.0);
         assert!((ic.log_likelihood - expect).abs() < 1e-9);
         assert_eq!(ic.k, 4);
@@ -269,6 +286,6 @@ mod information_tests {
         assert!((ic.bic - (4.0 * 100f64.ln() - 2.0 * expect)).abs() < 1e-9);
         // Smoother (correlated) residuals count as fewer samples.
         let s: Vec<f64> = (0..100).map(|i| (i as f64 / 10.0).sin()).collect();
-        assert!(information_criteria(&[s], 3).n_effective < 20.0);
+        assert!(information_criteria(&[s], &[], 3).n_effective < 20.0);
     }
 }

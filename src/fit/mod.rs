@@ -70,6 +70,19 @@ pub struct FitSettings {
     /// bytes enter the fit's hash.
     #[serde(skip)]
     pub warm_from: Option<PathBuf>,
+    /// Fit a recorded belt force as a channel of the cost (`--fit-belt-force`, or a template
+    /// whose `fit.channel_weights` has the belt's weight). Otherwise the cost is the angles'
+    /// alone, and a recorded belt force is a check of the fit's prediction, not a target.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub fit_belt_force: bool,
+}
+
+impl FitSettings {
+    /// Whether a trial's recorded belt force is a channel of the cost for a template with
+    /// `n_segments` segments (see [`FitSettings::fit_belt_force`]).
+    pub fn belt_channel(&self, n_segments: usize) -> bool {
+        self.fit_belt_force || self.channel_weights.as_ref().is_some_and(|w| w.len() > n_segments)
+    }
 }
 
 /// One channel's goodness of fit.
@@ -307,9 +320,10 @@ pub fn build_problem<const N: usize>(job: &Job, settings: &FitSettings) -> Resul
         let weight = settings.channel_weights.as_ref().map(|w| w[k]).unwrap_or(1.0);
         targets.push(Target { name: col, index, value_deg: value, scale_deg: peak.max(1.0), weight });
     }
-    // The belt force as a channel, when the trial records it and the model has a belt: its
-    // RMSE in kN over max(peak, 0.1 kN), weight `fit.channel_weights[N]` (default 1).
-    if let (Some(bf), Some(_)) = (&trial.belt_force_kn, &job.template.belt) {
+    // The belt force as a channel, when the user asks for it (`--fit-belt-force` or the belt's
+    // channel weight), the trial records it and the model has a belt: its RMSE in kN over
+    // max(peak, 0.1 kN), weight `fit.channel_weights[N]` (default 1).
+    if let (true, Some(bf), Some(_)) = (settings.belt_channel(job.template.segments.len()), &trial.belt_force_kn, &job.template.belt) {
         let mut index = Vec::new();
         let mut value = Vec::new();
         for (j, i) in range.clone().enumerate() {
@@ -334,6 +348,9 @@ pub fn build_problem<const N: usize>(job: &Job, settings: &FitSettings) -> Resul
         ParamSpace { layout, bounds: settings.bounds },
         SimOptions { max_switches: Some(MAX_SWITCHES), ..SimOptions::default() },
     );
+    if !settings.free.is_empty() && free::all_typed(&job.template, &settings.free) {
+        problem.template_model = Some(job.template.clone());
+    }
     problem.template_json = template_json;
     Ok(problem)
 }
@@ -344,19 +361,12 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
     let names: Vec<String> = problem.space.layout.names().to_vec();
     // Per-trial seed: the user's seed mixed with the trial id and plane (thread-count independent).
     let seed = fnv1a(&[&settings.seed.to_le_bytes(), job.trial.id.as_bytes(), job.plane.as_str().as_bytes()]);
-    let warm: Vec<Vec<f64>> = job
-        .warm
-        .iter()
-        .map(|m| {
-            let v = problem.space.layout.pack_model_or(m, &job.template);
-            v.iter().enumerate().map(|(i, &x)| problem.space.unit(i, x).clamp(0.0, 1.0)).collect()
-        })
-        .collect();
+    let warm = warm_starts(&problem, job, settings.optimizer.probe_starts);
     let (opt, stand_in) =
         optimize::optimize_dense(&problem, &settings.optimizer, seed, &warm).map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
-    let ident = identify::identify(&problem, &opt.unit, &names);
-    let values = problem.space.values(&opt.unit);
-    let ev = problem.evaluate_values(&values);
+    let (values, ev) = nested_optimum(&problem, &opt.unit, job);
+    let unit: Vec<f64> = values.iter().enumerate().map(|(i, &v)| problem.space.unit(i, v).clamp(0.0, 1.0)).collect();
+    let ident = identify::identify(&problem, &unit, &names);
     let cost = problem.cost_of(&ev);
     let t_rel: Vec<f64> = problem.out_times.iter().map(|t| t - job.onset_s).collect();
     let channels = problem
@@ -405,7 +415,11 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
         channels,
         parameters: ident.parameters,
         correlation: ident.correlation,
-        information: Some(identify::information_criteria(&ev.residuals_deg, problem.space.dim())),
+        information: Some(identify::information_criteria(
+            &ev.residuals_deg,
+            &problem.targets.iter().map(|t| t.name.clone()).collect::<Vec<_>>(),
+            problem.space.dim(),
+        )),
         interval_method: identify::INTERVAL_METHOD.into(),
         identified_rule: identify::IDENTIFIED_RULE.into(),
         n_simulations: problem.evaluations() + stand_in.map_or(0, |s| s.simulations),
@@ -419,6 +433,75 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
     };
     model.fit = Some(serde_json::to_value(&record).map_err(|e| Error::Invalid(e.to_string()))?);
     Ok(TrialFit { model, record, reused: false, file: job.file.clone() })
+}
+
+/// The unit-cube starts of `job`'s warm models: each one as it is (the parameters it lacks at the
+/// template's values), then `probes` more with the parameters its own fit did not fit (those of
+/// a richer structure) at `k / (probes + 1)` of their range ([`OptimizerSettings::probe_starts`]).
+fn warm_starts<const N: usize>(problem: &TrialProblem<N>, job: &Job, probes: usize) -> Vec<Vec<f64>> {
+    let lay = &problem.space.layout;
+    let mut out = Vec::new();
+    for m in &job.warm {
+        let v = lay.pack_model_or(m, &job.template);
+        let u: Vec<f64> = v.iter().enumerate().map(|(i, &x)| problem.space.unit(i, x).clamp(0.0, 1.0)).collect();
+        let fitted: Vec<String> = m
+            .fit
+            .as_ref()
+            .and_then(|f| f.get("parameters"))
+            .and_then(|p| p.as_array())
+            .map(|a| a.iter().filter_map(|x| x.get("name").and_then(|n| n.as_str()).map(String::from)).collect())
+            .unwrap_or_default();
+        let added: Vec<usize> = (0..lay.len()).filter(|&i| !fitted.iter().any(|n| n == &lay.names()[i])).collect();
+        out.push(u.clone());
+        if !added.is_empty() && !fitted.is_empty() {
+            for k in 1..=probes {
+                let mut p = u.clone();
+                for &i in &added {
+                    p[i] = k as f64 / (probes + 1) as f64;
+                }
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+/// The fit's parameter values from the search's optimum `unit`, never above a warm start: each
+/// warm start's own values (a simpler structure's optimum, with the added parameters at the
+/// template's values, which in `occufit compare` are their no-effect values) are evaluated as
+/// they are, without the round trip through the unit cube, and the lowest cost wins; so a
+/// structure nested in the warm start's ends at most at its cost, exactly. Time constants below
+/// [`free::MIN_EFFECTIVE_TIME_S`] are written as 0 (as the model is simulated). Returns the values
+/// and their evaluation.
+fn nested_optimum<const N: usize>(problem: &TrialProblem<N>, unit: &[f64], job: &Job) -> (Vec<f64>, problem::Evaluation) {
+    let lay = &problem.space.layout;
+    let snap = |mut v: Vec<f64>| {
+        for (i, s) in lay.slots().iter().enumerate() {
+            if let layout::Slot::Free { index } = *s {
+                v[i] = free::effective_value(&lay.free()[index].path, v[i]);
+            }
+        }
+        v
+    };
+    let mut best = snap(problem.space.values(unit));
+    let mut best_ev = problem.evaluate_values(&best);
+    let mut best_cost = problem.cost_of(&best_ev);
+    for m in &job.warm {
+        let v = snap(lay.pack_model_or(m, &job.template));
+        let inside = v.iter().enumerate().all(|(i, &x)| {
+            let u = problem.space.unit(i, x);
+            (-1e-9..=1.0 + 1e-9).contains(&u)
+        });
+        if !inside {
+            continue;
+        }
+        let ev = problem.evaluate_values(&v);
+        let c = problem.cost_of(&ev);
+        if c < best_cost {
+            (best, best_ev, best_cost) = (v, ev, c);
+        }
+    }
+    (best, best_ev)
 }
 
 /// Fit one job (dispatching the chain size).
@@ -570,6 +653,15 @@ pub fn reusable(job: &Job) -> Option<TrialFit> {
     let model = ModelFile::from_json_str(&text, &job.file).ok()?;
     let record: FitRecord = serde_json::from_value(model.fit.clone()?).ok()?;
     (record.hash == job.hash).then(|| TrialFit { model, record, reused: true, file: job.file.clone() })
+}
+
+/// Whether every selected trial of `ds` (every shard's) has an up-to-date fit file in
+/// `opts.out_dir` (so that `--merge` would succeed).
+///
+/// Errors: those of [`jobs`].
+pub fn up_to_date(ds: &Dataset, opts: &RunOptions) -> Result<bool> {
+    let all = RunOptions { shard: None, ..opts.clone() };
+    Ok(jobs(ds, &all)?.iter().all(|j| reusable(j).is_some()))
 }
 
 /// Fit every selected trial of `ds` in parallel; each trial's file is written atomically as soon

@@ -38,11 +38,22 @@ pub struct OptimizerSettings {
     pub polish_iterations: u64,
     /// Nelder-Mead: initial simplex edge in the unit cube.
     pub simplex_step: f64,
+    /// Extra starts per warm start: the parameters the warm start's structure did not fit (the
+    /// ones a richer structure adds) at `k / (probe_starts + 1)` of their search range (unit
+    /// coordinate), `k = 1..=probe_starts`, besides their no-effect value. A local search from
+    /// the no-effect value alone may not leave it (a lag below 1 ms is none, so the cost is flat
+    /// there). 0 (the default): none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub probe_starts: usize,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 impl Default for OptimizerSettings {
     fn default() -> Self {
-        OptimizerSettings { particles: 64, iterations: 35, polish_starts: 2, polish_iterations: 100, simplex_step: 0.08 }
+        OptimizerSettings { particles: 64, iterations: 35, polish_starts: 2, polish_iterations: 100, simplex_step: 0.08, probe_starts: 0 }
     }
 }
 

@@ -76,6 +76,15 @@ impl ParamSpace {
             },
         }
     }
+    /// Whether parameter `i`'s lower and upper search bounds are physical limits of it
+    /// ([`super::free::physical_limits`] for a free parameter; a gain's and the reaction time's
+    /// bounds are search bounds).
+    pub fn physical_limits(&self, i: usize) -> [bool; 2] {
+        match self.layout.slots()[i] {
+            Slot::Free { index } => super::free::physical_limits(&self.layout.free()[index]),
+            _ => [false, false],
+        }
+    }
     /// "Natural" coordinate: ln(value) for gains and log-scaled free parameters, else the value.
     pub fn natural_from_value(&self, i: usize, v: f64) -> f64 {
         if self.layout.kind(i).is_log() {
@@ -160,6 +169,10 @@ pub struct TrialProblem<const N: usize> {
     pub grid_fine: InnerGrid,
     /// The template as JSON, into which free parameters are written (`None` without them).
     pub template_json: Option<serde_json::Value>,
+    /// The template itself, when every free parameter is one of the numbers
+    /// `free::typed_number_mut` reaches: free parameters are then set on it directly (the same
+    /// model as through `template_json`, without the JSON round trip).
+    pub template_model: Option<crate::modelfile::ModelFile>,
 }
 
 /// One point of the profile's inner grid.
@@ -304,6 +317,7 @@ impl<const N: usize> TrialProblem<N> {
             grid,
             grid_fine,
             template_json: None,
+            template_model: None,
         }
     }
 
@@ -312,8 +326,14 @@ impl<const N: usize> TrialProblem<N> {
         self.evaluations.fetch_add(1, Ordering::Relaxed);
         let (gains, tr) = self.space.layout.unpack(values);
         let rebuilt;
-        let prepared = match &self.template_json {
-            Some(json) => match super::free::with_values(json, self.space.layout.free(), &self.space.layout.free_values(values)) {
+        let free = self.space.layout.free();
+        let built = match (&self.template_model, &self.template_json) {
+            (Some(m), _) => Some(super::free::with_values_typed(m, free, &self.space.layout.free_values(values))),
+            (None, Some(json)) => Some(super::free::with_values(json, free, &self.space.layout.free_values(values))),
+            (None, None) => None,
+        };
+        let prepared = match built {
+            Some(m) => match m {
                 Ok(m) => {
                     rebuilt = Prepared::<N>::new(&m);
                     &rebuilt
@@ -466,6 +486,7 @@ impl<const N: usize> TrialProblem<N> {
         let pulse = Pulse::new(keep.iter().map(|&i| self.pulse.time_s[i]).collect(), keep.iter().map(|&i| self.pulse.a_h_mps2[i]).collect()).ok()?;
         let mut p = TrialProblem::new(self.prepared.clone(), pulse, self.onset_s, out_times, targets, self.space.clone(), self.opts);
         p.template_json = self.template_json.clone();
+        p.template_model = self.template_model.clone();
         Some(p)
     }
 }

@@ -21,6 +21,9 @@ pub struct FitOptions {
     pub polish_starts: Option<usize>,
     /// Local-polish iterations ([`super::OptimizerSettings::polish_iterations`]); `None`: the default.
     pub polish_iterations: Option<u64>,
+    /// Fit the recorded belt force as a channel of the cost (`--fit-belt-force`); otherwise a
+    /// recorded belt force is only compared with the fit's prediction.
+    pub fit_belt_force: bool,
 }
 
 /// The settings for `opts`: the defaults, the options (particles raised to 2, polish starts to 1),
@@ -28,7 +31,7 @@ pub struct FitOptions {
 ///
 /// Errors: input errors of the template's `fit` block, naming `path` and the field.
 pub fn fit_settings(opts: &FitOptions, template: Option<(&ModelFile, &Path)>) -> Result<FitSettings> {
-    let mut settings = FitSettings { window_s: opts.window_s, seed: opts.seed, ..FitSettings::default() };
+    let mut settings = FitSettings { window_s: opts.window_s, seed: opts.seed, fit_belt_force: opts.fit_belt_force, ..FitSettings::default() };
     let o = &mut settings.optimizer;
     if let Some(v) = opts.particles {
         o.particles = v.max(2);

@@ -251,6 +251,35 @@ impl ModelFile {
         }
     }
 
+    /// The model without its inert blocks: passive joints whose three coefficients are 0,
+    /// contacts and a belt whose stiffness and damping are 0 (they exert no force or torque at
+    /// any state), and lags of 0 s. What is left moves exactly as the whole model does, and a
+    /// model whose blocks are all inert is the base model, on the base model's path (so that a
+    /// structure with its added mechanisms at their no-effect values gives its parent's numbers
+    /// bit for bit, which the exact nesting of `occufit compare` rests on).
+    pub fn without_inert_blocks(&self) -> ModelFile {
+        let mut m = self.clone();
+        if let Some(p) = &mut m.passive {
+            p.retain(|j| j.stiffness_nm_per_rad != 0.0 || j.cubic_nm_per_rad3 != 0.0 || j.damping_nms_per_rad != 0.0);
+            if p.is_empty() {
+                m.passive = None;
+            }
+        }
+        if let Some(c) = &mut m.contacts {
+            c.retain(|c| c.stiffness_n_per_m != 0.0 || c.damping_ns_per_m != 0.0);
+            if c.is_empty() {
+                m.contacts = None;
+            }
+        }
+        if m.belt.as_ref().is_some_and(|b| b.stiffness_n_per_m == 0.0 && b.damping_ns_per_m == 0.0) {
+            m.belt = None;
+        }
+        if m.controller.activation.is_some_and(|a| a.lags().is_empty()) {
+            m.controller.activation = None;
+        }
+        m
+    }
+
     /// Whether any extension block is active (`extensions.md`): passive joints, contacts, a
     /// belt, a neural delay, an activation lag or a non-zero reference weight. Any of them makes
     /// the closed loop differ from the base model's, so the simulator takes its general path.

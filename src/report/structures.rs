@@ -58,10 +58,7 @@ pub fn section(f: &CompareFile) -> Result<String> {
     for (i, c) in f.candidates.iter().enumerate() {
         let t = &c.totals;
         let style = if c.name == f.chosen { " style=\"font-weight:bold;background:#eef6ee\"" } else { "" };
-        let desc = match &c.ineligible_because {
-            Some(w) => format!("{} (not eligible: {w})", c.description),
-            None => c.description.clone(),
-        };
+        let desc = c.description.clone();
         h.push_str(&format!(
             "<tr{style}><td>{i}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{:.1}</td><td>{:.4}</td><td>{:.0} %</td><td>{:.0} %</td><td>{}</td>",
             esc(&c.name),

@@ -277,6 +277,8 @@ fn fit_settings(s: &FitRequestSettings, template: Option<&ModelFile>) -> Result<
         iterations: s.iterations,
         polish_starts: s.polish_starts,
         polish_iterations: s.polish_iterations,
+        // A fit job fits the angles (and a belt force only through the template's belt weight).
+        fit_belt_force: false,
     };
     fit::settings::fit_settings(&opts, template.map(|t| (t, Path::new("hello.model"))))
         .map_err(|e| ProtoError::new("bad_model", e.to_string()).field("model.fit"))

@@ -454,7 +454,12 @@ impl<const N: usize> Prepared<N> {
     /// Prepare a (validated) model. A model with an active extension block carries its full
     /// plant and controller in `ext` and always runs on `sim_ext`'s general path
     /// ([`Capability::of`] is `General` for it, which also keeps the fit's profile off).
+    ///
+    /// Inert blocks (zero stiffness and damping, lags of 0 s) are left out
+    /// ([`ModelFile::without_inert_blocks`]): they exert nothing, and a model whose blocks are
+    /// all inert runs on the base model's path.
     pub fn new(model: &ModelFile) -> Self {
+        let model = &model.without_inert_blocks();
         let plant = Chain::<N>::from_segments(&model.segments, model.gravity_mps2);
         let internal = Chain::<N>::from_internal(&model.internal(), model.gravity_mps2);
         let phi0 = SVector::<f64, N>::from_fn(|k, _| model.segments[k].initial_angle_deg.to_radians());
