@@ -1,6 +1,6 @@
 //! occufit: identify how vehicle occupants hold themselves up during braking and lane changes.
 //!
-//! Modules import one way, in the order the data flows (README.md, "Modules and layers"):
+//! Modules import one way, in the order the data flows (docs/architecture.md):
 //! [`error`], [`io`], [`observe`] at the bottom; [`signal`] (plane, pulse, onset); [`data`],
 //! [`modelfile`] and [`rating`] above it; the plant ([`model`]) and the controller ([`control`])
 //! apart, meeting in [`sim`]; then [`fit`], [`population`], [`report`]; the CLI ([`cli`]) thin

@@ -1,6 +1,6 @@
 """Import circles among the crate's top-level modules (src/<m>.rs or src/<m>/), from `crate::x`
 paths in the code (unit-test modules excluded). Prints 'none' or the circles; exit 1 on one.
-`make lint` runs it: the layers of README.md ("Modules and layers") import one way."""
+`make lint` runs it: the layers of docs/architecture.md import one way."""
 import os
 import re
 import sys

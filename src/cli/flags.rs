@@ -55,7 +55,7 @@ pub struct RunFlags {
     /// Refit trials whose output is up to date
     #[arg(long)]
     pub force: bool,
-    /// Fit only shard K of N of the trials (K/N, 1-based; then `--merge`, see the README)
+    /// Fit only shard K of N of the trials (K/N, 1-based; then `--merge`, see docs/fit.md)
     #[arg(long, value_name = "K/N")]
     pub shard: Option<Shard>,
     /// Fit nothing: build the summary files from the shards' fit files (all must be up to date)

@@ -355,8 +355,7 @@ pub fn scale_to_subject(model: &ModelFile, mass_kg: f64, height_m: f64) -> Model
 }
 
 /// The built-in model of `plane` with every extension block filled in with plausible values
-/// (`occufit model --example`; the values and their sources are in the README, "Extension
-/// blocks"; sagittal values as `tools/ext_ref/example_model.json`). Sagittal: a backrest
+/// (`occufit model --example`; the values and their sources are in docs/blocks.md; sagittal values as `tools/ext_ref/example_model.json`). Sagittal: a backrest
 /// behind the torso; lateral: bolsters on both sides (10 mm gap, 15 kN/m, 300 N s/m).
 pub fn example_model(plane: crate::signal::Plane) -> ModelFile {
     use crate::signal::Plane;

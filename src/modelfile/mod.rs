@@ -105,7 +105,7 @@ pub struct ModelFile {
     pub fit: Option<serde_json::Value>,
 }
 
-/// Example gains of the built-in model, per segment (torso, head): documented in the README.
+/// Example gains of the built-in model, per segment (torso, head): documented in docs/model.md.
 pub const DEFAULT_GAINS: [Gains; 2] =
     [Gains { kp_low: 30.0, kd_low: 8.0, kp_high: 80.0, kd_high: 15.0 }, Gains { kp_low: 40.0, kd_low: 6.0, kp_high: 100.0, kd_high: 15.0 }];
 /// Example reaction time of the built-in model.

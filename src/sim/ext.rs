@@ -9,7 +9,7 @@
 //!   sample times `+ d` and every located contact/belt switch `+ d` (where the sensed state has a
 //!   kink). Between knots, equal steps of at most `h = min(max_step_s, d, 2 tau_min)`
 //!   (`tau_min` the shortest activation time constant: a lag is resolved by at least two
-//!   steps per time constant; measured errors in the README, "Extension blocks").
+//!   steps per time constant; measured errors in docs/blocks.md).
 //! - *Switches*: each contact and the belt keep a fixed mode (on/off) over a step, so the
 //!   right-hand side is smooth within it. After each step the switching functions
 //!   `min(delta, k delta + c delta')` (belt: `min(eps, k eps + c L')`) are checked; where one
