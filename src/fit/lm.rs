@@ -11,9 +11,17 @@
 //! projected onto the unit cube, and a coordinate at a bound whose gradient points outward is
 //! held fixed for the step (an active set).
 
-use super::optimize::Optimum;
 use super::problem::TrialProblem;
 use nalgebra::{DMatrix, DVector};
+
+/// The optimum found: unit-cube coordinates and cost.
+#[derive(Debug, Clone)]
+pub struct Optimum {
+    /// Coordinates of the optimum in the unit cube, one per parameter in layout order.
+    pub unit: Vec<f64>,
+    /// Cost at the optimum.
+    pub cost: f64,
+}
 
 /// Settings of one Levenberg-Marquardt polish.
 #[derive(Debug, Clone, Copy, PartialEq)]

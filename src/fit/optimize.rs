@@ -13,6 +13,7 @@
 //! distinct particles, with any warm starts, are polished by the same Levenberg-Marquardt
 //! ([`optimize_local`]).
 
+pub use super::lm::Optimum;
 use super::problem::{TrialProblem, FINE_GRID_DESCRIPTION, INNER_GRID_DESCRIPTION, SEARCH_DT_S};
 use argmin::core::{CostFunction, Error as ArgminError, Executor, State};
 use argmin::solver::neldermead::NelderMead;
@@ -82,15 +83,6 @@ impl<const N: usize> CostFunction for UnitCost<'_, N> {
     fn cost(&self, p: &Vec<f64>) -> Result<f64, ArgminError> {
         Ok(self.0.cost_unit(p))
     }
-}
-
-/// The optimum found: unit-cube coordinates and cost.
-#[derive(Debug, Clone)]
-pub struct Optimum {
-    /// Coordinates of the optimum in the unit cube, one per parameter in layout order.
-    pub unit: Vec<f64>,
-    /// Cost at the optimum.
-    pub cost: f64,
 }
 
 fn nelder_mead_on<C>(cost: C, start: &[f64], step: f64, iters: u64, final_cost: impl Fn(&[f64]) -> f64) -> Result<Optimum, ArgminError>

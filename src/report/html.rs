@@ -9,6 +9,7 @@
 //! and fitted traces; how the dataset was read (trials, onsets, gaps, warnings). Times are in
 //! seconds from onset, angles in degrees.
 
+use super::markup::esc;
 use super::plot::{render, Band, Line, Plot, Rgb};
 use crate::data::{check_dataset, preprocess, Dataset, TrialSummary};
 use crate::error::{Error, Result};
@@ -339,22 +340,6 @@ pub fn build(dataset_dir: &Path, opts: &ReportOptions, obs: &dyn Observer) -> Re
 
 // ---------------------------------------------------------------------------------------------
 // HTML
-
-/// Escape text for HTML.
-pub fn esc(s: &str) -> String {
-    let mut o = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '&' => o.push_str("&amp;"),
-            '<' => o.push_str("&lt;"),
-            '>' => o.push_str("&gt;"),
-            '"' => o.push_str("&quot;"),
-            '\'' => o.push_str("&#39;"),
-            c => o.push(c),
-        }
-    }
-    o
-}
 
 /// Colour of an occupant type in the plots: slack red, average green, tense blue.
 pub fn type_color(k: OccupantType) -> Rgb {

@@ -2,5 +2,6 @@
 //! with its `report.json` ([`html`]). The ratings themselves are in [`crate::rating`].
 
 pub mod html;
+pub mod markup;
 pub mod plot;
 pub mod structures;

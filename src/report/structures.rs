@@ -1,7 +1,7 @@
 //! The report's section on model structures: the candidates `occufit compare` fitted, a plot
 //! of the criterion and the ratings per step, and the chosen structure.
 
-use super::html::esc;
+use super::markup::esc;
 use super::plot::{render, Line, Plot};
 use crate::compare::CompareFile;
 use crate::error::Result;

@@ -28,7 +28,7 @@
 //! (the same knots: sample times, `tp`, the delayed kinks, the retraction table, located contact
 //! and belt switches), and an advance integrates its own interval only.
 
-use super::stepper::{
+use super::component::{
     advance_history, check_time, joint_torques, Accel, ControlOutput, History, OccupantState, SteppingController, SteppingOccupant, Timing, TimingState,
 };
 use crate::control::muscles::Muscles;

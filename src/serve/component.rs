@@ -1,0 +1,228 @@
+//! The interface of the stepping components (`occufit serve`'s controller and occupant modes,
+//! the FMUs) and what the base and the extended components share: the time rule's history and
+//! timing state, the online onset detector. Both `stepper` (the base model) and `stepper_ext`
+//! (extension blocks) build on it; the rule for time is said in `stepper`.
+
+use crate::error::{Error, Result};
+use crate::signal::Plane;
+use crate::signal::Pulse;
+use crate::signal::{G0_MPS2, ONSET_HOLD_S, ONSET_THRESHOLD_G};
+use nalgebra::SVector;
+
+/// The vehicle acceleration in the vehicle frame (ISO 8855), m/s^2.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Accel {
+    /// Longitudinal, forward positive (braking negative).
+    pub x_mps2: f64,
+    /// Lateral, to the occupant's left positive.
+    pub y_mps2: f64,
+}
+
+impl Accel {
+    /// The in-plane horizontal acceleration `a_h` of `model.md` (`a_x` sagittal, `-a_y` lateral).
+    pub fn in_plane(&self, plane: Plane) -> f64 {
+        match plane {
+            Plane::Sagittal => self.x_mps2,
+            Plane::Lateral => -self.y_mps2,
+        }
+    }
+}
+
+/// Options of a stepping component, beyond the model file.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepOptions {
+    /// Overrides `controller.onset_s` of the model (s).
+    pub onset_s: Option<f64>,
+    /// Controller only: take the demand posture from the angles of the first step instead of the
+    /// model's initial angles.
+    pub demand_from_first_step: bool,
+    /// Occupant only: the largest RK4 step (s); default [`crate::sim::DEFAULT_MAX_STEP_S`], as
+    /// `occufit simulate`.
+    pub max_step_s: Option<f64>,
+}
+
+/// The maneuver timing as far as it is known.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Timing {
+    /// The maneuver onset `t0` (s), given or detected; `None` while not yet detected.
+    pub onset_s: Option<f64>,
+    /// The gain switch `tp` (s); `None` while the onset is unknown.
+    pub tp_s: Option<f64>,
+}
+
+/// The answer of one controller step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlOutput {
+    /// `tau_k`: the torque of joint k (the joint below segment k) on segment k, N m, base first.
+    pub joint_torques_nm: Vec<f64>,
+    /// Whether the high (post-perception) gains were used.
+    pub high_gains: bool,
+    /// The timing after this step.
+    pub timing: Timing,
+}
+
+/// The answer of one occupant advance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OccupantState {
+    /// Absolute segment angles from the vehicle vertical, rad, base first.
+    pub angles_rad: Vec<f64>,
+    /// Their rates, rad/s.
+    pub rates_radps: Vec<f64>,
+    /// Relative angles (change from the initial posture), deg: the columns of `occufit simulate`.
+    pub relative_deg: Vec<f64>,
+    /// Belt tension, kN, when the model has a belt.
+    pub belt_force_kn: Option<f64>,
+    /// The timing after this advance.
+    pub timing: Timing,
+}
+
+/// A controller that keeps its state between steps.
+pub trait SteppingController: Send {
+    /// Joint torques at time `t` for the measured absolute angles (rad) and rates (rad/s).
+    fn step(&mut self, t: f64, accel: Accel, angles_rad: &[f64], rates_radps: &[f64]) -> Result<ControlOutput>;
+    /// The timing known so far.
+    fn timing(&self) -> Timing;
+}
+
+/// An occupant that integrates itself between calls.
+pub trait SteppingOccupant: Send {
+    /// Integrate to time `t` with the acceleration `accel` at `t` (linear from the previous one).
+    fn advance_to(&mut self, t: f64, accel: Accel) -> Result<OccupantState>;
+    /// The timing known so far.
+    fn timing(&self) -> Timing;
+    /// Output column names, as `occufit simulate` writes them (without `time_s`).
+    fn columns(&self) -> Vec<String>;
+}
+
+/// The online onset detector (`model.md`, "Onset"), fed one sample at a time.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct OnsetDetector {
+    candidate: Option<f64>,
+    onset: Option<f64>,
+}
+
+impl OnsetDetector {
+    /// Feed the sample `(t, a_h)`; returns the onset once it is known.
+    pub fn push(&mut self, t: f64, a_h_mps2: f64) -> Option<f64> {
+        if self.onset.is_some() {
+            return self.onset;
+        }
+        // The same tolerance as `data::detect_onset` for sample times written with rounding.
+        let eps = 1e-9;
+        let above = a_h_mps2.abs() >= ONSET_THRESHOLD_G * G0_MPS2;
+        match self.candidate {
+            Some(c) if t > c + ONSET_HOLD_S + eps => self.onset = Some(c),
+            Some(_) if !above => self.candidate = None,
+            Some(c) if t >= c + ONSET_HOLD_S - eps => self.onset = Some(c),
+            Some(_) => {}
+            None if above => self.candidate = Some(t),
+            None => {}
+        }
+        self.onset
+    }
+}
+
+/// Timing state: given onset, or the detector.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct TimingState {
+    pub(super) tr: f64,
+    detector: OnsetDetector,
+    pub(super) timing: Timing,
+}
+
+impl TimingState {
+    pub(super) fn new(onset: Option<f64>, tr: f64) -> Self {
+        TimingState { tr, detector: OnsetDetector::default(), timing: Timing { onset_s: onset, tp_s: onset.map(|o| o + tr) } }
+    }
+    pub(super) fn observe(&mut self, t: f64, a_h: f64) {
+        if self.timing.onset_s.is_some() {
+            return;
+        }
+        if let Some(o) = self.detector.push(t, a_h) {
+            self.timing = Timing { onset_s: Some(o), tp_s: Some((o + self.tr).max(t)) };
+        }
+    }
+    pub(super) fn tp(&self) -> f64 {
+        self.timing.tp_s.unwrap_or(f64::INFINITY)
+    }
+}
+
+/// The acceleration history: committed samples, then possibly one pending sample at the end.
+#[derive(Debug, Clone)]
+pub(super) struct History {
+    pub(super) pulse: Pulse,
+    pub(super) pending: bool,
+    pub(super) keep_s: f64,
+}
+
+impl History {
+    pub(super) fn new(keep_s: f64) -> Self {
+        History { pulse: Pulse { time_s: Vec::new(), a_h_mps2: Vec::new() }, pending: false, keep_s }
+    }
+    pub(super) fn committed_last(&self) -> Option<(f64, f64)> {
+        let n = self.pulse.time_s.len() - usize::from(self.pending);
+        (n > 0).then(|| (self.pulse.time_s[n - 1], self.pulse.a_h_mps2[n - 1]))
+    }
+    pub(super) fn drop_pending(&mut self) {
+        if self.pending {
+            self.pulse.time_s.pop();
+            self.pulse.a_h_mps2.pop();
+            self.pending = false;
+        }
+    }
+    pub(super) fn push_pending(&mut self, t: f64, a: f64) {
+        self.pulse.time_s.push(t);
+        self.pulse.a_h_mps2.push(a);
+        self.pending = true;
+    }
+    /// Forget samples older than needed (delayed feedforward reaches back `Tr`), in batches.
+    pub(super) fn prune(&mut self, t_now: f64) {
+        let ts = &self.pulse.time_s;
+        if ts.len() < 8192 {
+            return;
+        }
+        let cut = ts.partition_point(|&t| t < t_now - self.keep_s).min(ts.len().saturating_sub(4));
+        if cut > 0 {
+            self.pulse.time_s.drain(..cut);
+            self.pulse.a_h_mps2.drain(..cut);
+        }
+    }
+}
+
+pub(super) fn check_time(t: f64, hist: &History, what: &str) -> Result<()> {
+    if !t.is_finite() {
+        return Err(Error::Invalid(format!("{what}: time {t} is not a finite number of seconds")));
+    }
+    if let Some((tc, _)) = hist.committed_last() {
+        if t <= tc {
+            return Err(Error::Invalid(format!(
+                "{what}: time {t} s is not after the last committed time {tc} s (a time may repeat the previous call's, to re-evaluate it, but not go back further)"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// What a step commits: a new time commits the previous pending one.
+pub(super) fn advance_history(hist: &mut History, committed: &mut TimingState, pending: &mut Option<(f64, TimingState)>, t: f64) {
+    if let Some((tp, ts)) = *pending {
+        if t > tp {
+            hist.pending = false; // the pending sample becomes committed
+            *committed = ts;
+        } else {
+            hist.drop_pending();
+        }
+        *pending = None;
+    }
+}
+
+/// Joint torques from generalised torques: `E_j = tau_j - tau_(j+1)`, so `tau_k = sum_(j>=k) E_j`.
+pub fn joint_torques<const N: usize>(e: &SVector<f64, N>) -> Vec<f64> {
+    let mut tau = vec![0.0; N];
+    let mut acc = 0.0;
+    for k in (0..N).rev() {
+        acc += e[k];
+        tau[k] = acc;
+    }
+    tau
+}
