@@ -342,3 +342,42 @@ fn controller_fmu_with_every_controller_block_coupled_to_a_plant_reproduces_simu
         assert!(worst < 1e-3 && moved > 1.0, "{plane:?}: {worst} deg");
     }
 }
+
+#[test]
+fn controller_fmu_coupled_across_tp_with_left_limit_reproduces_simulate_of_the_base_model() {
+    // The base model (the law jumps at tp), RK4 at 1 ms under FMPy with a step boundary on tp:
+    // with the input left_limit = 1 on the stage at each step's end the step ending at tp takes
+    // the low gains at its end, as `occufit simulate`; without it, the high gains.
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = ModelFile::default_for(occufit::signal::Plane::Sagittal);
+    m.controller.onset_s = Some(0.0);
+    let fmu = make_fmu(dir.path(), &m, "controller");
+    // Sample times as a recording has them (0.1, not -0.2 + 30 * 0.01): one is tp itself.
+    let p = ramp_pulse(-0.2, 1.0, 0.01, 0.0, -0.9);
+    let pulse = occufit::signal::Pulse::new(p.time_s.iter().map(|t| (t * 100.0).round() / 100.0).collect(), p.a_h_mps2.clone()).unwrap();
+    let mut csv = String::from("time_s,accel_x_mps2,accel_y_mps2\n");
+    for (t, a) in pulse.time_s.iter().zip(&pulse.a_h_mps2) {
+        csv.push_str(&format!("{t:?},{a:?},0.0\n"));
+    }
+    let pulse_csv = dir.path().join("pulse.csv");
+    std::fs::write(&pulse_csv, csv).unwrap();
+    let model = dir.path().join("controller.json");
+    let want = simulate(&m, &pulse, &pulse.time_s, &SimOptions::default()).unwrap();
+    let worst = |extra: &[&str]| {
+        let mut args = vec!["couple", fmu.to_str().unwrap(), model.to_str().unwrap(), pulse_csv.to_str().unwrap(), "0.001"];
+        args.extend_from_slice(extra);
+        let out: std::collections::HashMap<String, Vec<f64>> = serde_json::from_str(&py(&args)).unwrap();
+        let mut worst = 0.0f64;
+        for (i, t) in pulse.time_s.iter().enumerate() {
+            let got = out.get(&format!("{t:?}")).unwrap_or_else(|| panic!("no coupled state at {t}"));
+            for (g, col) in got.iter().zip(&want.angles_deg) {
+                worst = worst.max((g - col[i]).abs());
+            }
+        }
+        worst
+    };
+    let (left, right) = (worst(&[]), worst(&["no-left-limit"]));
+    eprintln!("controller FMU, base model, RK4 at 1 ms: {left:.2e} deg from occufit simulate with left_limit, {right:.2e} without");
+    assert!(left < 1e-5, "{left} deg");
+    assert!(right > 5e-3, "without left_limit the step ending at tp is wrong: {right} deg");
+}

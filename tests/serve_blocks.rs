@@ -261,3 +261,45 @@ fn repeated_times_with_every_block() {
     let e = a.step(p.time_s[p.time_s.len() - 3], Accel::default(), &phi, &[0.0, 0.0]).unwrap_err();
     assert!(e.to_string().contains("not after the last committed time"), "{e}");
 }
+
+#[test]
+fn occupant_that_gives_up_on_switches_reports_simulates_error_and_keeps_its_last_good_state() {
+    // The example's backrest and belt switch under the braking pulse; with a limit below their
+    // number (the largest of 0..=3 that `occufit simulate` gives up at) the run gives up part way.
+    let m = example(Plane::Sagittal);
+    let p = pulse(Plane::Sagittal);
+    let gives_up = |n: u32| simulate(&m, &p, &p.time_s, &SimOptions { max_switches: Some(n), ..SimOptions::default() }).err();
+    let limit = (0..4).rev().find(|&n| gives_up(n).is_some()).expect("the example switches under the pulse");
+    let want = gives_up(limit).unwrap().to_string();
+    assert!(want.contains(&format!("more than {limit} contact or belt switches")), "{want}");
+    let ok = simulate(&m, &p, &p.time_s, &SimOptions::default()).unwrap();
+
+    let server = TestServer::start(ServeConfig::default());
+    let mut c = server.client();
+    let r = c.rq(&json!({"type": "hello", "version": 1, "mode": "occupant", "model": serde_json::to_value(&m).unwrap(), "max_switches": limit}));
+    assert_eq!(r["type"], "ready", "{r}");
+    let advance = |c: &mut Client, i: usize| c.rq(&json!({"type": "advance", "t_s": p.time_s[i], "accel_x_mps2": p.a_h_mps2[i]}));
+    let mut failed_at = None;
+    for i in 0..p.time_s.len() {
+        let r = advance(&mut c, i);
+        if r["type"] == "error" {
+            failed_at = Some((i, r));
+            break;
+        }
+        // Up to the give-up the state is the run's without a limit (the same steps).
+        let rel = f64s(&r["relative_deg"]);
+        assert!(rel.iter().all(|v| v.is_finite()), "{r}");
+        assert!((rel[0] - ok.angles_deg[0][i]).abs() < 1e-9, "{r}");
+    }
+    let (i, r) = failed_at.expect("the session must give up");
+    assert!(i > 10, "gave up at sample {i}");
+    assert_eq!(r["code"], "simulation_failed", "{r}");
+    assert_eq!(r["message"].as_str().unwrap(), want, "the message of `occufit simulate`");
+    // The session's state is the last good one: the same advance gives up the same way (from the
+    // committed state, not from NaN), and going back before it is a time error, not NaN.
+    let again = advance(&mut c, i);
+    assert_eq!(again["message"], r["message"], "{again}");
+    let back = advance(&mut c, i - 1);
+    assert_eq!(back["code"], "bad_time", "{back}");
+    assert_eq!(c.rq(&json!({"type": "ping"}))["type"], "pong");
+}

@@ -11,7 +11,7 @@
 
 use super::{variables, Causality, FmuInfo, Kind};
 use crate::modelfile::ModelFile;
-use crate::serve::stepper::{controller_from_model, occupant_from_model, Accel, StepOptions, SteppingController, SteppingOccupant};
+use crate::serve::stepper::{controller_from_model, occupant_from_model, Accel, Side, StepOptions, SteppingController, SteppingOccupant};
 use std::ffi::{c_char, c_int, c_uint, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
@@ -168,9 +168,11 @@ impl Instance {
         let n = self.model.segments.len();
         let a = self.accel();
         let (angles, rates) = (self.values[2..2 + n].to_vec(), self.values[2 + n..2 + 2 * n].to_vec());
+        // The input after the rates, `left_limit` (variables()).
+        let side = if self.values[2 + 2 * n] != 0.0 { Side::Left } else { Side::Right };
         let t = self.time_s;
         let Some(Component::Controller(c)) = &mut self.component else { return Ok(()) };
-        let out = c.step(t, a, &angles, &rates).map_err(|e| e.to_string())?;
+        let out = c.step_on(t, a, &angles, &rates, side).map_err(|e| e.to_string())?;
         self.values[self.n_inputs..].copy_from_slice(&out.joint_torques_nm);
         self.dirty = false;
         Ok(())
@@ -536,7 +538,7 @@ pub unsafe extern "C" fn fmi2DoStep(c: *mut c_void, t: f64, h: f64, _no_prior: c
     guard(|| match i.do_step(t, h) {
         Ok(()) => OK,
         Err(m) => {
-            i.log(DISCARD, &format!("fmi2DoStep: {m}"));
+            i.log(ERROR, &format!("fmi2DoStep: {m}"));
             ERROR
         }
     })

@@ -66,6 +66,9 @@ pub struct Variable {
     pub description: String,
 }
 
+/// The controller kind's input that selects the law's left limit (nonzero: [`crate::serve::stepper::Side::Left`]).
+pub const LEFT_LIMIT: &str = "left_limit";
+
 /// `resources/occufit.json`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FmuInfo {
@@ -112,6 +115,11 @@ pub fn variables(model: &ModelFile, kind: Kind) -> Result<Vec<Variable>> {
             for s in &model.segments {
                 v.push(inp(format!("{}_rate_radps", s.name), "rad/s", format!("angular rate of segment {}", s.name)));
             }
+            v.push(inp(
+                LEFT_LIMIT.into(),
+                "1",
+                "0 (start): the torques are the law at the current time; 1: its limit from before it (at the gain switch tp the low gains), for the stage at the end of the importer's step".into(),
+            ));
             for s in &model.segments {
                 v.push(out(
                     format!("{}_joint_torque_nm", s.name),
@@ -186,6 +194,7 @@ pub fn model_description(model: &ModelFile, kind: Kind) -> Result<String> {
             "deg" => r#"<BaseUnit rad="1" factor="0.017453292519943295"/>"#,
             "N.m" => r#"<BaseUnit kg="1" m="2" s="-2"/>"#,
             "kN" => r#"<BaseUnit kg="1" m="1" s="-2" factor="1000"/>"#,
+            "1" => "<BaseUnit/>",
             other => return Err(Error::Invalid(format!("internal: unit {other} has no definition"))),
         };
         w(&mut x, format!(r#"    <Unit name="{u}">{base}</Unit>"#));

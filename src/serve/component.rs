@@ -8,6 +8,7 @@ use crate::signal::Plane;
 use crate::signal::Pulse;
 use crate::signal::{G0_MPS2, ONSET_HOLD_S, ONSET_THRESHOLD_G};
 use nalgebra::SVector;
+use serde::Deserialize;
 
 /// The vehicle acceleration in the vehicle frame (ISO 8855), m/s^2.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -39,6 +40,9 @@ pub struct StepOptions {
     /// Occupant only: the largest RK4 step (s); default [`crate::sim::DEFAULT_MAX_STEP_S`], as
     /// `occufit simulate`.
     pub max_step_s: Option<f64>,
+    /// Occupant only: give up after this many located contact or belt switches in the session's
+    /// run; default [`crate::sim::DEFAULT_MAX_SWITCHES`], as `occufit simulate`.
+    pub max_switches: Option<u32>,
 }
 
 /// The maneuver timing as far as it is known.
@@ -76,10 +80,40 @@ pub struct OccupantState {
     pub timing: Timing,
 }
 
+/// Which limit in time of the control law a step evaluates. The law is continuous in time but
+/// at the gain switch `tp`, where it jumps from the low gains (and no perceived acceleration) to
+/// the high ones.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Side {
+    /// The law at `t` (from `tp` on: the high gains).
+    #[default]
+    Right,
+    /// The limit from before `t`: the law at the largest double below `t`, as `occufit simulate`
+    /// evaluates the last stage of a step ending on a knot (at `tp`: the low gains). For the
+    /// stage at the end of a client's step.
+    Left,
+}
+
+impl Side {
+    /// The time at which the law is evaluated for a step at `t`.
+    pub fn eval_time(self, t: f64) -> f64 {
+        match self {
+            Side::Right => t,
+            Side::Left => t.next_down(),
+        }
+    }
+}
+
 /// A controller that keeps its state between steps.
 pub trait SteppingController: Send {
     /// Joint torques at time `t` for the measured absolute angles (rad) and rates (rad/s).
-    fn step(&mut self, t: f64, accel: Accel, angles_rad: &[f64], rates_radps: &[f64]) -> Result<ControlOutput>;
+    fn step(&mut self, t: f64, accel: Accel, angles_rad: &[f64], rates_radps: &[f64]) -> Result<ControlOutput> {
+        self.step_on(t, accel, angles_rad, rates_radps, Side::Right)
+    }
+    /// [`SteppingController::step`] with the law's limit from `side` at `t` (the time rule is
+    /// the same: the step is an evaluation at `t`).
+    fn step_on(&mut self, t: f64, accel: Accel, angles_rad: &[f64], rates_radps: &[f64], side: Side) -> Result<ControlOutput>;
     /// The timing known so far.
     fn timing(&self) -> Timing;
 }

@@ -1,6 +1,7 @@
 //! The wire form of docs/protocol.md: line-delimited JSON (one object per line, UTF-8, `\n`
 //! terminated, at most `max_frame_bytes` per line), the request messages, and the error reply.
 
+use super::component::Side;
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -59,6 +60,10 @@ pub struct Hello {
     /// Occupant mode: the largest integration step, s (default 0.01, as `occufit simulate`).
     #[serde(default)]
     pub max_step_s: Option<f64>,
+    /// Occupant mode: give up after this many contact or belt switches (default 10,000, as
+    /// `occufit simulate`).
+    #[serde(default)]
+    pub max_switches: Option<u32>,
 }
 
 /// Where the controller's demand posture comes from.
@@ -87,6 +92,10 @@ pub struct Step {
     pub angles_rad: Vec<f64>,
     /// Segment angular rates, rad/s, base first.
     pub rates_radps: Vec<f64>,
+    /// `"right"` (default): the law at `t_s`; `"left"`: its limit from before `t_s` (at `tp_s`
+    /// the low gains), for the stage at the end of a client's integration step.
+    #[serde(default)]
+    pub side: Side,
 }
 
 /// `advance` (occupant mode).

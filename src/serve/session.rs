@@ -8,6 +8,7 @@ use super::stepper::{controller_from_model, model_hash, occupant_from_model, Acc
 use crate::error::Error;
 use crate::modelfile::ModelFile;
 use crate::signal::Plane;
+use crate::sim::NO_FINITE_MOTION;
 use serde_json::{json, Map, Value};
 use std::path::Path;
 use std::sync::Arc;
@@ -128,7 +129,7 @@ impl Session {
             ("step", State::Controller { ctrl, plane }) => {
                 let s: Step = parse_body(obj)?;
                 let a = accel(*plane, s.accel_x_mps2, s.accel_y_mps2)?;
-                let out = ctrl.step(s.t_s, a, &s.angles_rad, &s.rates_radps).map_err(|e| step_error(e, "t_s"))?;
+                let out = ctrl.step_on(s.t_s, a, &s.angles_rad, &s.rates_radps, s.side).map_err(|e| step_error(e, "t_s"))?;
                 let mut v =
                     json!({"type": "torques", "t_s": s.t_s, "joint_torques_nm": out.joint_torques_nm, "gains": if out.high_gains { "high" } else { "low" }});
                 timing_json(&mut v, out.timing);
@@ -195,7 +196,12 @@ impl Session {
                 return Err(ProtoError::new("bad_field", "expected a finite onset time in s").field("onset_s"));
             }
         }
-        let opts = StepOptions { onset_s: h.onset_s, demand_from_first_step: h.demand_posture == Some(DemandPosture::FirstStep), max_step_s: h.max_step_s };
+        let opts = StepOptions {
+            onset_s: h.onset_s,
+            demand_from_first_step: h.demand_posture == Some(DemandPosture::FirstStep),
+            max_step_s: h.max_step_s,
+            max_switches: h.max_switches,
+        };
         let mut v = json!({
             "type": "ready",
             "version": PROTOCOL_VERSION,
@@ -251,6 +257,10 @@ fn component_error(e: Error) -> ProtoError {
 
 fn step_error(e: Error, field: &str) -> ProtoError {
     let msg = e.to_string();
+    if msg.starts_with(NO_FINITE_MOTION) {
+        // Not a field's fault: the occupant gave up (or diverged) at this time.
+        return ProtoError::new("simulation_failed", msg);
+    }
     let f = if msg.contains("angles") || msg.contains("rates") {
         "angles_rad"
     } else if msg.contains("acceleration") {

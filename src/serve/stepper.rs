@@ -25,7 +25,9 @@
 //! there. The base model runs on the components here.
 
 use super::component::{advance_history, check_time, History, TimingState};
-pub use super::component::{joint_torques, Accel, ControlOutput, OccupantState, OnsetDetector, StepOptions, SteppingController, SteppingOccupant, Timing};
+pub use super::component::{
+    joint_torques, Accel, ControlOutput, OccupantState, OnsetDetector, Side, StepOptions, SteppingController, SteppingOccupant, Timing,
+};
 use super::stepper_ext::{ControllerExt, OccupantExt};
 use crate::control::{ComputedTorque, Controller, Schedule};
 use crate::error::{Error, Result};
@@ -33,7 +35,7 @@ use crate::model::Chain;
 use crate::modelfile::ModelFile;
 use crate::signal::Plane;
 use crate::signal::Pulse;
-use crate::sim::{run_general_states, SimOptions};
+use crate::sim::{no_finite_motion, run_general_states, SimOptions};
 use crate::with_chain_size;
 use nalgebra::SVector;
 
@@ -73,7 +75,7 @@ struct ControllerN<const N: usize> {
 }
 
 impl<const N: usize> SteppingController for ControllerN<N> {
-    fn step(&mut self, t: f64, accel: Accel, angles_rad: &[f64], rates_radps: &[f64]) -> Result<ControlOutput> {
+    fn step_on(&mut self, t: f64, accel: Accel, angles_rad: &[f64], rates_radps: &[f64], side: Side) -> Result<ControlOutput> {
         if angles_rad.len() != N || rates_radps.len() != N {
             return Err(Error::Invalid(format!("{} angles and {} rates; expected {N} of each, one per segment", angles_rad.len(), rates_radps.len())));
         }
@@ -98,14 +100,15 @@ impl<const N: usize> SteppingController for ControllerN<N> {
         timing.observe(t, a_h);
         self.hist.push_pending(t, a_h);
         let tp = timing.tp();
-        let e = self.core.generalised(tp, t, &phi, &w, &self.hist.pulse);
+        let te = side.eval_time(t);
+        let e = self.core.generalised(tp, te, &phi, &w, &self.hist.pulse);
         self.pending = Some((t, timing));
         self.hist.prune(t);
         let tau = joint_torques(&e);
         if tau.iter().any(|v| !v.is_finite()) {
             return Err(Error::Invalid("the torques are not finite for this state".into()));
         }
-        Ok(ControlOutput { joint_torques_nm: tau, high_gains: t >= tp, timing: timing.timing })
+        Ok(ControlOutput { joint_torques_nm: tau, high_gains: te >= tp, timing: timing.timing })
     }
 
     fn timing(&self) -> Timing {
@@ -202,7 +205,7 @@ impl<const N: usize> SteppingOccupant for OccupantN<N> {
         let st = self.integrate(timing.tp());
         if st.0.iter().chain(st.1.iter()).any(|v| !v.is_finite()) {
             self.hist.drop_pending();
-            return Err(Error::Invalid("the occupant's state is no longer finite (the simulation diverged)".into()));
+            return Err(no_finite_motion(t, &self.opts));
         }
         self.pending = Some((t, timing));
         self.pending_state = st;
@@ -298,6 +301,9 @@ pub fn occupant_from_model(model: &ModelFile, opts: &StepOptions) -> Result<Box<
             return Err(Error::Invalid(format!("max_step_s {h}; expected a positive number of seconds")));
         }
         sim.max_step_s = h;
+    }
+    if let Some(n) = opts.max_switches {
+        sim.max_switches = Some(n);
     }
     if uses_extension_path(model) {
         return Ok(with_chain_size!(n, N => Box::new(OccupantExt::<N>::new(model, onset, sim)) as Box<dyn SteppingOccupant>));

@@ -29,7 +29,7 @@
 //! and belt switches), and an advance integrates its own interval only.
 
 use super::component::{
-    advance_history, check_time, joint_torques, Accel, ControlOutput, History, OccupantState, SteppingController, SteppingOccupant, Timing, TimingState,
+    advance_history, check_time, joint_torques, Accel, ControlOutput, History, OccupantState, Side, SteppingController, SteppingOccupant, Timing, TimingState,
 };
 use crate::control::muscles::Muscles;
 use crate::control::Schedule;
@@ -39,7 +39,7 @@ use crate::model::Chain;
 use crate::modelfile::ModelFile;
 use crate::signal::Plane;
 use crate::sim::ext::stepping::{Checkpoint, ExtStepper};
-use crate::sim::SimOptions;
+use crate::sim::{no_finite_motion, SimOptions};
 use nalgebra::{SMatrix, SVector};
 
 /// The model's controller with its extension blocks; `tp` is set per evaluation.
@@ -246,7 +246,7 @@ impl<const N: usize> ControllerExt<N> {
 }
 
 impl<const N: usize> SteppingController for ControllerExt<N> {
-    fn step(&mut self, t: f64, accel: Accel, angles_rad: &[f64], rates_radps: &[f64]) -> Result<ControlOutput> {
+    fn step_on(&mut self, t: f64, accel: Accel, angles_rad: &[f64], rates_radps: &[f64], side: Side) -> Result<ControlOutput> {
         if angles_rad.len() != N || rates_radps.len() != N {
             return Err(Error::Invalid(format!("{} angles and {} rates; expected {N} of each, one per segment", angles_rad.len(), rates_radps.len())));
         }
@@ -286,8 +286,17 @@ impl<const N: usize> SteppingController for ControllerExt<N> {
         let tp = timing.tp();
         self.mus.schedule.tp_s = tp;
         let u = self.command(t, false);
+        // The left limit differs from the law at `t` only at `tp`; the lagged torque is
+        // continuous there (the lags integrate the command up to `t` from the left), so only the
+        // unlagged command has a left limit of its own. The lag state keeps the command's value
+        // from `t` on, with which the next interval starts.
+        let left = side == Side::Left;
         let e = if self.mus.n_lags == 0 {
-            u
+            if left {
+                self.command(t, true)
+            } else {
+                u
+            }
         } else {
             let next = match self.lag {
                 None => LagState { t, u, x1: u, x2: u },
@@ -317,7 +326,7 @@ impl<const N: usize> SteppingController for ControllerExt<N> {
         if tau.iter().any(|v| !v.is_finite()) {
             return Err(Error::Invalid("the torques are not finite for this state".into()));
         }
-        Ok(ControlOutput { joint_torques_nm: tau, high_gains: t >= tp, timing: timing.timing })
+        Ok(ControlOutput { joint_torques_nm: tau, high_gains: side.eval_time(t) >= tp, timing: timing.timing })
     }
 
     fn timing(&self) -> Timing {
@@ -417,13 +426,15 @@ impl<const N: usize> SteppingOccupant for OccupantExt<N> {
         timing.observe(t, a_h);
         self.hist.push_pending(t, a_h);
         let ctl = self.ctl(timing.tp());
-        stepper.advance(&self.body, &ctl, &self.hist.pulse, t, &self.opts);
+        let finished = stepper.advance(&self.body, &ctl, &self.hist.pulse, t, &self.opts);
         let (phi, w) = stepper.state();
-        if phi.iter().chain(w.iter()).any(|v| !v.is_finite()) {
+        if !finished || phi.iter().chain(w.iter()).any(|v| !v.is_finite()) {
+            // Gave up (the switch limit) or diverged: back to the last committed state, as
+            // `occufit simulate` reports it.
             self.hist.drop_pending();
             stepper.restore(&cp);
             self.run = Some((stepper, cp));
-            return Err(Error::Invalid("the occupant's state is no longer finite (the simulation diverged)".into()));
+            return Err(no_finite_motion(t, &self.opts));
         }
         let tension = self.body.belt_tension(t, &phi, &w);
         self.run = Some((stepper, cp));

@@ -57,6 +57,21 @@ impl Default for SimOptions {
     }
 }
 
+/// How the message of a run that gave no finite motion begins ([`no_finite_motion`]).
+pub const NO_FINITE_MOTION: &str = "the simulation gave no finite angles";
+
+/// The error of a run (or of a stepping occupant's advance) that gave no finite motion from
+/// `t_s` on: it gave up after `opts.max_switches` contact or belt switches, or it diverged.
+pub fn no_finite_motion(t_s: f64, opts: &SimOptions) -> Error {
+    Error::Invalid(format!(
+        "{NO_FINITE_MOTION} from t = {t_s:.4} s on: {}",
+        match opts.max_switches {
+            Some(n) => format!("more than {n} contact or belt switches (an element chattering: a stiff or damper-dominated contact or belt, or a delay feeding one back), or a motion that diverges"),
+            None => "a motion that diverges".into(),
+        }
+    ))
+}
+
 /// A simulated trajectory: relative angles in degrees at the requested times.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trace {
@@ -595,14 +610,7 @@ pub fn simulate(model: &ModelFile, pulse: &Pulse, out_times: &[f64], opts: &SimO
         }
     });
     if let Some(i) = (0..out_times.len()).find(|&i| angles_deg.iter().any(|a| !a[i].is_finite())) {
-        return Err(Error::Invalid(format!(
-            "the simulation gave no finite angles from t = {:.4} s on: {}",
-            out_times[i],
-            match opts.max_switches {
-                Some(n) => format!("more than {n} contact or belt switches (an element chattering: a stiff or damper-dominated contact or belt, or a delay feeding one back), or a motion that diverges"),
-                None => "a motion that diverges".into(),
-            }
-        )));
+        return Err(no_finite_motion(out_times[i], opts));
     }
     Ok(Trace { time_s: out_times.to_vec(), columns: model.angle_columns(), angles_deg, belt_force_kn })
 }

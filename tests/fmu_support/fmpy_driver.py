@@ -3,13 +3,15 @@
   fmpy_driver.py validate X.fmu                   -> JSON list of validation problems
   fmpy_driver.py simulate X.fmu PULSE.csv DT      -> CSV of simulate_fmu's result (input table = the pulse)
   fmpy_driver.py slave X.fmu STEPS.json           -> JSON list of outputs, one per step
-  fmpy_driver.py couple X.fmu MODEL.json PULSE.csv H -> JSON {time: [relative angles, deg]}
+  fmpy_driver.py couple X.fmu MODEL.json PULSE.csv H [no-left-limit] -> JSON {time: [relative angles, deg]}
 STEPS.json: {"start": t0, "steps": [{"t": t, "set": {name: value}, "der": {name: d}, "h": h}, ...]};
 per step: set inputs (and input derivatives), read every output at t, then doStep(t, h) if h > 0.
 couple: a controller FMU drives the body of tests/serve_support/protocol_client.py (the chain
 with passive joints) by classical RK4 with steps of at most H onto the pulse's samples (PULSE.csv:
 time_s, accel_x_mps2, accel_y_mps2); each stage sets the inputs at its time and reads the
-torques (doStep moves the FMU to the next stage time; a stage at the same time re-evaluates).
+torques (doStep moves the FMU to the next stage time; a stage at the same time re-evaluates);
+the stage at a step's end with the input left_limit = 1 (the law's left limit: at tp the low
+gains), unless `no-left-limit`.
 """
 import json
 import sys
@@ -60,12 +62,13 @@ def main():
         s.freeInstance()
         print(json.dumps(out))
     elif cmd == "couple":
-        print(json.dumps(couple(fmu, sys.argv[3], sys.argv[4], float(sys.argv[5]))))
+        left = not (len(sys.argv) > 6 and sys.argv[6] == "no-left-limit")
+        print(json.dumps(couple(fmu, sys.argv[3], sys.argv[4], float(sys.argv[5]), left)))
     else:
         raise SystemExit(f"unknown command {cmd}")
 
 
-def couple(fmu, model_path, pulse_path, h_max):
+def couple(fmu, model_path, pulse_path, h_max, left=True):
     import math
     import os
 
@@ -91,12 +94,15 @@ def couple(fmu, model_path, pulse_path, h_max):
     in_names = ["accel_x_mps2", "accel_y_mps2"] + [n + "_angle_rad" for n in names] + [n + "_rate_radps" for n in names]
     out_vrs = [vr[n + "_joint_torque_nm"] for n in names]
 
-    def f(t, a_h, phi, w):
+    def f(t, a_h, phi, w, end=False):
         if t > clock[0]:
             s.doStep(currentCommunicationPoint=clock[0], communicationStepSize=t - clock[0])
             clock[0] = t
         acc = [a_h, 0.0] if plane == "sagittal" else [0.0, -a_h]
-        s.setReal([vr[n] for n in in_names], acc + list(phi) + list(w))
+        # left_limit: 1 for the stage at a step's end (the law's limit from before it, the low
+        # gains at tp), 0 otherwise (docs/fmu.md).
+        flag = [1.0 if (end and left) else 0.0]
+        s.setReal([vr[n] for n in in_names] + [vr["left_limit"]], acc + list(phi) + list(w) + flag)
         return body.accel(phi, w, a_h, s.getReal(out_vrs))
 
     tp = model["controller"]["onset_s"] + model["controller"]["reaction_time_s"]
@@ -124,7 +130,7 @@ def couple(fmu, model_path, pulse_path, h_max):
             k3 = f(tm, a_lin(tm), p3, w3)
             p4 = [phi[i] + hh * w3[i] for i in range(2)]
             w4 = [w[i] + hh * k3[i] for i in range(2)]
-            k4 = f(end, a_lin(end), p4, w4)
+            k4 = f(end, a_lin(end), p4, w4, end=True)
             phi = [phi[i] + hh / 6 * (w[i] + 2 * w2[i] + 2 * w3[i] + w4[i]) for i in range(2)]
             w = [w[i] + hh / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(2)]
             t = end

@@ -2,7 +2,7 @@
 (model.md, extensions.md) only, standard library only: the check a third party would make.
 
     protocol_client.py --port P --model M.json --pulse PULSE.csv --sim SIM.csv --mode occupant
-    protocol_client.py --port P --model M.json --pulse PULSE.csv --sim SIM.csv --mode controller [--h 0.0005]
+    protocol_client.py --port P --model M.json --pulse PULSE.csv --sim SIM.csv --mode controller [--h 0.0005] [--no-left-limit]
 
 PULSE.csv: time_s, accel_x_mps2, accel_y_mps2. SIM.csv: `occufit simulate` of the same model
 and pulse. Prints one JSON object: the largest differences from SIM.csv.
@@ -14,7 +14,10 @@ controller: this script's own body (extensions.md: the chain of model.md plus th
 of the model file; it has no contacts and no belt, so the model given must have none) integrated
 by classical RK4 with steps of at most --h, onto every pulse sample and onto `ready.tp_s`; every
 RK4 stage is one `step` (the stage at a step's end with exactly the time the next step starts
-with, so that the accepted state replaces it, docs/protocol.md "Time").
+with, so that the accepted state replaces it, docs/protocol.md "Time"), and that stage with
+`"side": "left"`, so that the step ending at `tp` integrates with the law before `tp` up to its
+end (docs/protocol.md, "Coupling a body by Runge-Kutta"). `--no-left-limit` leaves the field out:
+the step ending at `tp` then takes its last stage with the high gains.
 """
 import argparse
 import csv
@@ -123,9 +126,14 @@ def run_controller(args, model, pulse, sim):
     ah_of = [pulse["accel_x_mps2"][i] if plane == "sagittal" else -pulse["accel_y_mps2"][i] for i in range(len(ts))]
     steps = [0]
 
-    def f(t, a_h, phi, w):
+    def f(t, a_h, phi, w, end=False):
         steps[0] += 1
-        r = s.request(dict({"type": "step", "t_s": t, "angles_rad": phi, "rates_radps": w}, **accel_fields(plane, a_h)))
+        msg = dict({"type": "step", "t_s": t, "angles_rad": phi, "rates_radps": w}, **accel_fields(plane, a_h))
+        if end and not args.no_left_limit:
+            msg["side"] = "left"
+        r = s.request(msg)
+        if end and not args.no_left_limit and t == tp:
+            assert r["gains"] == "low", r
         return body.accel(phi, w, a_h, r["joint_torques_nm"])
 
     knots = sorted(set(ts[1:]) | ({tp} if tp is not None and ts[0] < tp <= ts[-1] else set()))
@@ -152,7 +160,7 @@ def run_controller(args, model, pulse, sim):
             k3 = f(tm, a_lin(tm), p3, w3)
             p4 = [phi[i] + hh * w3[i] for i in range(2)]
             w4 = [w[i] + hh * k3[i] for i in range(2)]
-            k4 = f(end, a_lin(end), p4, w4)
+            k4 = f(end, a_lin(end), p4, w4, end=True)
             phi = [phi[i] + hh / 6 * (w[i] + 2 * w2[i] + 2 * w3[i] + w4[i]) for i in range(2)]
             w = [w[i] + hh / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(2)]
             t = end
@@ -173,6 +181,7 @@ def main():
     ap.add_argument("--sim", required=True)
     ap.add_argument("--mode", choices=["occupant", "controller"], required=True)
     ap.add_argument("--h", type=float, default=0.0005)
+    ap.add_argument("--no-left-limit", action="store_true")
     args = ap.parse_args()
     model = json.load(open(args.model))
     pulse, sim = read_csv(args.pulse), read_csv(args.sim)

@@ -75,8 +75,10 @@ impl<const N: usize> ExtStepper<N> {
     /// Integrate to the sample time `t_end` of `pulse` with `ctl` (its `tp` may have become
     /// known since the last call, at or after the time reached), as `run_ext` does on the same
     /// pulse with `t_end` among its output times (the same walk over the same knots; the output
-    /// times' knot list is the pulse's sample times).
-    pub fn advance(&mut self, body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, t_end: f64, opts: &SimOptions) {
+    /// times' knot list is the pulse's sample times). Returns `false` when the run gave up after
+    /// more than `opts.max_switches` contact or belt switches (the state is then NaN; restore a
+    /// checkpoint to go on from before).
+    pub fn advance(&mut self, body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, t_end: f64, opts: &SimOptions) -> bool {
         // The knot lists of `run_ext`, whole (the stream passes over what is behind).
         let extra = static_knots(body, ctl, pulse);
         let delayed_pts = [self.t_start, ctl.schedule.tp_s];
@@ -91,10 +93,11 @@ impl<const N: usize> ExtStepper<N> {
         rhs.hist.rest_until = cp.rest_until;
         rhs.hist.cursor = self.cursor;
         (rhs.trig, rhs.trig_sensed, rhs.cache_t, rhs.cache_u) = (cp.trig, cp.trig_sensed, cp.cache_t, cp.cache_u);
-        walk(&mut rhs, &mut knots, &mut cp.walk, t_end, End::OnKnot, opts, |_, _| {});
+        let finished = walk(&mut rhs, &mut knots, &mut cp.walk, t_end, End::OnKnot, opts, |_, _| {});
         cp.rest_until = rhs.hist.rest_until;
         (cp.trig, cp.trig_sensed, cp.cache_t, cp.cache_u) = (rhs.trig, rhs.trig_sensed, rhs.cache_t, rhs.cache_u);
         self.cursor = rhs.hist.cursor;
         self.recs = rhs.hist.recs;
+        finished
     }
 }
