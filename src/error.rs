@@ -77,6 +77,10 @@ pub enum Error {
     /// A request that cannot be carried out (bad combination of options, unsupported model).
     #[error("{0}")]
     Invalid(String),
+    /// The caller stopped the work (its observer's `cancelled`); files already written are
+    /// complete, no further ones were written.
+    #[error("interrupted")]
+    Cancelled,
 }
 
 fn join(d: &[Diagnostic]) -> String {

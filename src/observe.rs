@@ -1,7 +1,8 @@
 //! How library code tells its caller what is going on: progress of long stages and warnings go
 //! to an [`Observer`] that the caller passes in; the library never prints. The CLI's observer
 //! (`cli::progress`) draws a bar on a terminal or writes plain lines; [`Silent`] drops all;
-//! [`Collect`] keeps everything (tests, servers that stream progress).
+//! [`Collect`] keeps everything (tests, servers that stream progress). An observer can also ask
+//! the work to stop ([`Observer::cancelled`]).
 
 use std::sync::Mutex;
 
@@ -21,6 +22,12 @@ pub trait Observer: Sync {
     /// Something the user should know that does not stop the work.
     fn warning(&self, message: &str) {
         let _ = message;
+    }
+    /// `true` once the caller wants the work stopped (Ctrl-C in the Python module). Long stages
+    /// poll it between items, start no new item and write no more files, and return
+    /// `Error::Cancelled`; the default never cancels.
+    fn cancelled(&self) -> bool {
+        false
     }
 }
 

@@ -74,24 +74,8 @@ pub fn table_text(f: &CompareFile) -> String {
 /// fits, and I/O errors.
 pub fn run(args: Args) -> Result<()> {
     let ds = crate::data::load_dataset(&args.dataset)?;
-    if let Some(w) = args.search.window_s {
-        super::flags::check_window(w)?;
-    }
-    let out_dir = args.out.clone().unwrap_or_else(|| crate::fit::default_fits_dir(&args.dataset).join("compare"));
-    let candidates = match (&args.models, args.candidates) {
-        (Some(m), _) => Candidates::Models(m.clone()),
-        (None, CandidateSet::Ladder) => Candidates::Ladder,
-    };
-    let opts = CompareOptions {
-        out_dir: out_dir.clone(),
-        candidates,
-        fit: args.search.fit_options(),
-        scale_by_subject: args.search.scale_by_subject,
-        threads: args.run.threads,
-        force: args.run.force,
-        shard: args.run.shard,
-        merge: args.run.merge,
-    };
+    let opts = options(&args)?;
+    let out_dir = opts.out_dir.clone();
     let start = std::time::Instant::now();
     match run_compare(&ds, &opts, &super::progress::Stderr::new(args.run.quiet))? {
         Some(f) => {
@@ -109,4 +93,28 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The library's options of a comparison with these arguments (the Python module's `compare`
+/// calls this too).
+///
+/// Errors: an invalid `--window-s`.
+pub fn options(args: &Args) -> Result<CompareOptions> {
+    if let Some(w) = args.search.window_s {
+        super::flags::check_window(w)?;
+    }
+    let candidates = match (&args.models, args.candidates) {
+        (Some(m), _) => Candidates::Models(m.clone()),
+        (None, CandidateSet::Ladder) => Candidates::Ladder,
+    };
+    Ok(CompareOptions {
+        out_dir: args.out.clone().unwrap_or_else(|| crate::fit::default_fits_dir(&args.dataset).join("compare")),
+        candidates,
+        fit: args.search.fit_options(),
+        scale_by_subject: args.search.scale_by_subject,
+        threads: args.run.threads,
+        force: args.run.force,
+        shard: args.run.shard,
+        merge: args.run.merge,
+    })
 }

@@ -42,21 +42,27 @@ pub struct Args {
 /// Errors: the dataset's input errors; an invalid `--window-s` or a `--from-s` not below the
 /// window end (`Error::Invalid`); an I/O error writing the output.
 pub fn run(args: Args) -> Result<()> {
+    let text = corridors_text(&args, &super::progress::Stderr::new(args.quiet))?;
+    super::emit(args.out.as_deref(), &text)
+}
+
+/// The corridors as the text `run` writes: CSV (pointwise) or JSON (arc-length, progress to
+/// `obs`). The Python module's `corridor` calls this too.
+///
+/// Errors: those of [`run`] but writing.
+pub fn corridors_text(args: &Args, obs: &dyn crate::observe::Observer) -> Result<String> {
     let ds = crate::data::load_dataset(&args.dataset)?;
     let window = super::flags::check_window(args.window_s.unwrap_or(ds.maneuver.default_window_s()))?;
     if !(args.from_s.is_finite() && args.from_s < window) {
         return Err(Error::Invalid(format!("--from-s {}; expected a number of seconds below the window end {window}", args.from_s)));
     }
     match args.method {
-        Method::Pointwise => {
-            let c = dataset_corridors(&ds, args.from_s, window)?;
-            super::emit(args.out.as_deref(), &c.to_csv())
-        }
+        Method::Pointwise => Ok(dataset_corridors(&ds, args.from_s, window)?.to_csv()),
         Method::ArcLength => {
-            let v = crate::population::types::dataset_arc_corridors_observed(&ds, args.from_s, window, &super::progress::Stderr::new(args.quiet))?;
+            let v = crate::population::types::dataset_arc_corridors_observed(&ds, args.from_s, window, obs)?;
             let mut text = serde_json::to_string_pretty(&v).map_err(|e| Error::Invalid(e.to_string()))?;
             text.push('\n');
-            super::emit(args.out.as_deref(), &text)
+            Ok(text)
         }
     }
 }

@@ -77,6 +77,18 @@ pub fn table_text(f: &DefaultsFile) -> String {
 /// Errors: the dataset's input errors, an invalid `--window-s`, failures of the fits or corridor
 /// fits, and I/O errors.
 pub fn run(args: Args) -> Result<()> {
+    let (f, out) = make(&args, &super::progress::Stderr::new(args.quiet))?;
+    eprint!("{}", table_text(&f));
+    eprintln!("{} default sets written to {}", f.sets.len(), out.display());
+    Ok(())
+}
+
+/// Make the default gain sets and write them atomically to `--out` (default
+/// `<fits folder>/defaults.json`); returns them and the file. The Python module's `defaults`
+/// calls this too.
+///
+/// Errors: those of [`run`].
+pub fn make(args: &Args, obs: &dyn crate::observe::Observer) -> Result<(DefaultsFile, PathBuf)> {
     let ds = crate::data::load_dataset(&args.dataset)?;
     if let Some(w) = args.window_s {
         super::flags::check_window(w)?;
@@ -97,10 +109,8 @@ pub fn run(args: Args) -> Result<()> {
     };
     let fits_dir = args.fits.clone().or(chosen_fits).unwrap_or_else(|| default_fits_dir(&args.dataset));
     let opts = DefaultsOptions { fits_dir: fits_dir.clone(), window_s: args.window_s, bounds: args.bounds, settings, structure };
-    let f = make_defaults(&ds, &opts, &super::progress::Stderr::new(args.quiet))?;
+    let f = make_defaults(&ds, &opts, obs)?;
     let out = args.out.clone().unwrap_or_else(|| fits_dir.join("defaults.json"));
     crate::io::write_json_atomic(&out, &f)?;
-    eprint!("{}", table_text(&f));
-    eprintln!("{} default sets written to {}", f.sets.len(), out.display());
-    Ok(())
+    Ok((f, out))
 }

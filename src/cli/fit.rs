@@ -39,22 +39,8 @@ pub struct Args {
 /// writing their files.
 pub fn run(args: Args) -> Result<()> {
     let ds = crate::data::load_dataset(&args.dataset)?;
-    let template = args.model.as_deref().map(ModelFile::load).transpose()?;
-    let mut settings = crate::fit::settings::fit_settings(&args.search.fit_options(), template.as_ref().zip(args.model.as_deref()))?;
-    settings.scale_by_subject = args.search.scale_by_subject;
-    settings.warm_from = args.warm_from.clone();
-    let out_dir = args.out.clone().unwrap_or_else(|| crate::fit::default_fits_dir(&args.dataset));
-    let opts = RunOptions {
-        out_dir: out_dir.clone(),
-        template,
-        template_path: args.model.clone(),
-        settings,
-        threads: args.run.threads,
-        trials: args.trials.clone(),
-        force: args.run.force,
-        shard: args.run.shard,
-        merge: args.run.merge,
-    };
+    let opts = run_options(&args)?;
+    let out_dir = opts.out_dir.clone();
     let start = std::time::Instant::now();
     let fits = fit_dataset(&ds, &opts, &super::progress::Stderr::new(args.run.quiet))?;
     let fitted = fits.iter().filter(|f| !f.reused).count();
@@ -75,4 +61,34 @@ pub fn run(args: Args) -> Result<()> {
         out_dir.display()
     );
     Ok(())
+}
+
+/// The library's options of a fit run with these arguments: the template (`--model`) and the
+/// settings it and the search flags make, the output folder (default `fits/<dataset name>/`),
+/// the trials and the run flags. The Python module's `fit` calls this too.
+///
+/// Errors: the template's input errors and invalid settings.
+pub fn run_options(args: &Args) -> Result<RunOptions> {
+    let template = args.model.as_deref().map(ModelFile::load).transpose()?;
+    run_options_with(args, template)
+}
+
+/// [`run_options`] with the template already read (`args.model` then only names it in messages).
+///
+/// Errors: invalid settings in the template's `fit` block.
+pub fn run_options_with(args: &Args, template: Option<ModelFile>) -> Result<RunOptions> {
+    let mut settings = crate::fit::settings::fit_settings(&args.search.fit_options(), template.as_ref().zip(args.model.as_deref()))?;
+    settings.scale_by_subject = args.search.scale_by_subject;
+    settings.warm_from = args.warm_from.clone();
+    Ok(RunOptions {
+        out_dir: args.out.clone().unwrap_or_else(|| crate::fit::default_fits_dir(&args.dataset)),
+        template,
+        template_path: args.model.clone(),
+        settings,
+        threads: args.run.threads,
+        trials: args.trials.clone(),
+        force: args.run.force,
+        shard: args.run.shard,
+        merge: args.run.merge,
+    })
 }

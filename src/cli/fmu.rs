@@ -2,7 +2,6 @@
 
 use crate::error::Result;
 use crate::fmu::{write_fmu, Kind};
-use crate::modelfile::ModelFile;
 use std::path::PathBuf;
 
 /// Arguments of `occufit fmu`.
@@ -22,10 +21,7 @@ pub struct Args {
 
 /// Run `occufit fmu`.
 pub fn run(args: Args) -> Result<()> {
-    let model = match &args.model {
-        Some(p) => ModelFile::load(p)?,
-        None => ModelFile::default_for(crate::signal::Plane::Sagittal),
-    };
+    let model = super::simulate::load_model(args.model.as_deref())?;
     write_fmu(&model, args.kind, &args.out)?;
     eprintln!("occufit fmu: wrote {} ({} FMU, FMI 2.0 co-simulation, linux64)", args.out.display(), args.kind.as_str());
     Ok(())

@@ -28,12 +28,21 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let (tt, tv, _) = read_curve(&args.reference)?;
     let (ct, cv, _) = read_curve(&args.comparison)?;
-    let r = rating::rate((&tt, &tv), (&ct, &cv)).map_err(|e| match e {
-        Error::Invalid(m) => Error::Invalid(format!("cannot rate {} against {}: {m}", args.comparison.display(), args.reference.display())),
-        other => other,
-    })?;
+    let names = (args.reference.display().to_string(), args.comparison.display().to_string());
+    let r = rate_named((&tt, &tv), (&ct, &cv), (&names.0, &names.1))?;
     let text = if args.json { json(&r)? } else { table(&r) };
     super::emit(None, &text)
+}
+
+/// Rate `comparison` against `reference` (time, values), naming them as `names` (reference,
+/// comparison) when they cannot be rated. The Python module's `rate` calls this too.
+///
+/// Errors: `Error::Invalid` when the curves cannot be rated (e.g. no common time span).
+pub fn rate_named(reference: (&[f64], &[f64]), comparison: (&[f64], &[f64]), names: (&str, &str)) -> Result<Iso18571> {
+    rating::rate(reference, comparison).map_err(|e| match e {
+        Error::Invalid(m) => Error::Invalid(format!("cannot rate {} against {}: {m}", names.1, names.0)),
+        other => other,
+    })
 }
 
 /// The JSON object of a rating, with a trailing newline.

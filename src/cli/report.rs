@@ -38,6 +38,16 @@ pub struct Args {
 ///
 /// Errors: the dataset's input errors, failures of the fits and default sets, and I/O errors.
 pub fn run(args: Args) -> Result<()> {
+    let (data, out, json) = write(&args, &super::progress::Stderr::new(args.quiet))?;
+    eprintln!("report of {} trials written to {} (numbers in {})", data.trials.len(), out.display(), json.display());
+    Ok(())
+}
+
+/// Write the report's HTML and JSON files; returns its numbers, the HTML file and the JSON file.
+/// The Python module's `report` calls this too.
+///
+/// Errors: those of [`run`].
+pub fn write(args: &Args, obs: &dyn crate::observe::Observer) -> Result<(crate::report::html::ReportData, PathBuf, PathBuf)> {
     let chosen_fits = match &args.compare {
         Some(dir) => Some(crate::compare::chosen_structure(dir)?.0),
         None => None,
@@ -45,7 +55,6 @@ pub fn run(args: Args) -> Result<()> {
     let fits_dir = args.fits.clone().or(chosen_fits).unwrap_or_else(|| default_fits_dir(&args.dataset));
     let out = args.out.clone().unwrap_or_else(|| fits_dir.join("report.html"));
     let opts = ReportOptions { fits_dir, defaults: args.defaults.clone(), bounds: args.bounds, compare: args.compare.clone() };
-    let (data, json) = write_report(&args.dataset, &opts, &out, &super::progress::Stderr::new(args.quiet))?;
-    eprintln!("report of {} trials written to {} (numbers in {})", data.trials.len(), out.display(), json.display());
-    Ok(())
+    let (data, json) = write_report(&args.dataset, &opts, &out, obs)?;
+    Ok((data, out, json))
 }

@@ -25,11 +25,18 @@ pub struct Args {
 ///
 /// Errors: input errors of the model file or the pulse CSV, and I/O errors.
 pub fn run(args: Args) -> Result<()> {
-    let model = match &args.model {
-        Some(p) => ModelFile::load(p)?,
-        None => ModelFile::default_for(crate::signal::Plane::Sagittal),
-    };
+    let model = load_model(args.model.as_deref())?;
     let pulse = crate::data::read_pulse(&args.pulse, model.plane)?;
     let trace = simulate(&model, &pulse, &pulse.time_s, &SimOptions::default())?;
     super::emit(args.out.as_deref(), &trace.to_csv())
+}
+
+/// The model file at `path`, or the built-in sagittal model (`--model` of simulate and fmu).
+///
+/// Errors: the model file's input errors.
+pub fn load_model(path: Option<&std::path::Path>) -> Result<ModelFile> {
+    match path {
+        Some(p) => ModelFile::load(p),
+        None => Ok(ModelFile::default_for(crate::signal::Plane::Sagittal)),
+    }
 }

@@ -32,6 +32,15 @@ pub struct Args {
 ///
 /// Errors: the dataset's and the fits' input errors, and an invalid `--window-s`.
 pub fn run(args: Args) -> Result<()> {
+    let (text, json) = classify(&args, &super::progress::Stderr::new(false))?;
+    super::emit(None, if args.json { &json } else { &text })
+}
+
+/// The classification's table and JSON text (both with a trailing newline); the fits' warnings
+/// go to `obs`. The Python module's `types` calls this too.
+///
+/// Errors: those of [`run`].
+pub fn classify(args: &Args, obs: &dyn crate::observe::Observer) -> Result<(String, String)> {
     let ds = crate::data::load_dataset(&args.dataset)?;
     let window = super::flags::check_window(args.window_s.unwrap_or(ds.maneuver.default_window_s()))?;
     let dir = args.fits.clone().unwrap_or_else(|| default_fits_dir(&args.dataset));
@@ -39,22 +48,18 @@ pub fn run(args: Args) -> Result<()> {
     let mut text = String::new();
     let mut json = Vec::new();
     for &plane in planes {
-        let fits = if dir.is_dir() { load_fits(&ds, &dir, plane, &super::progress::Stderr::new(false))? } else { Vec::new() };
+        let fits = if dir.is_dir() { load_fits(&ds, &dir, plane, obs)? } else { Vec::new() };
         let fw: FitWindows = fits.iter().map(|f| (f.record.trial_id.clone(), (f.record.onset_s, f.record.window_s))).collect();
         let types = dataset_types(&ds, plane, window, &fw, args.bounds)?;
         text.push_str(&table_text(&types, plane));
         json.push((plane, types));
     }
-    if args.json {
-        let v = if json.len() == 1 {
-            serde_json::to_string_pretty(&json[0].1)
-        } else {
-            serde_json::to_string_pretty(&json.iter().map(|(p, t)| (p.as_str(), t)).collect::<std::collections::BTreeMap<_, _>>())
-        };
-        let mut s = v.map_err(|e| crate::error::Error::Invalid(e.to_string()))?;
-        s.push('\n');
-        super::emit(None, &s)
+    let v = if json.len() == 1 {
+        serde_json::to_string_pretty(&json[0].1)
     } else {
-        super::emit(None, &text)
-    }
+        serde_json::to_string_pretty(&json.iter().map(|(p, t)| (p.as_str(), t)).collect::<std::collections::BTreeMap<_, _>>())
+    };
+    let mut s = v.map_err(|e| crate::error::Error::Invalid(e.to_string()))?;
+    s.push('\n');
+    Ok((text, s))
 }

@@ -574,6 +574,8 @@ pub fn reusable(job: &Job) -> Option<TrialFit> {
 
 /// Fit every selected trial of `ds` in parallel; each trial's file is written atomically as soon
 /// as it is done, then `summary.csv`. Results are in job order, independent of the thread count.
+/// When `obs` is cancelled no further trial is started or written and the result is
+/// [`Error::Cancelled`] (no `summary.csv`).
 pub fn fit_dataset(ds: &Dataset, opts: &RunOptions, obs: &dyn Observer) -> Result<Vec<TrialFit>> {
     let jobs = jobs(ds, opts)?;
     if opts.merge {
@@ -592,6 +594,9 @@ pub fn fit_dataset(ds: &Dataset, opts: &RunOptions, obs: &dyn Observer) -> Resul
     let run = || -> Vec<Result<TrialFit>> {
         jobs.par_iter()
             .map(|job| {
+                if obs.cancelled() {
+                    return Err(Error::Cancelled);
+                }
                 if !opts.force {
                     if let Some(f) = reusable(job) {
                         obs.item_done(&format!("{} ({}) up to date, skipped", job.trial.id, job.plane.as_str()));
@@ -599,6 +604,9 @@ pub fn fit_dataset(ds: &Dataset, opts: &RunOptions, obs: &dyn Observer) -> Resul
                     }
                 }
                 let f = fit_job(job, &opts.settings, &name)?;
+                if obs.cancelled() {
+                    return Err(Error::Cancelled);
+                }
                 crate::io::write_json_atomic(&job.file, &f.model)?;
                 obs.item_done(&format!(
                     "{} ({}): cost {:.4}, Tr {:.3} s, {} simulations, {:.2} s",

@@ -193,7 +193,11 @@ fn load_or_fit(ds: &Dataset, opts: &ReportOptions, obs: &dyn Observer) -> Result
     Ok(fits)
 }
 
-fn trial_report(ds: &Dataset, f: &TrialFit, kind: Option<OccupantType>) -> Result<TrialReport> {
+/// One fit as the report shows it: its numbers and the ISO/TS 18571 rating of the fitted traces
+/// against the measured ones per channel (the Python module's `Fit.ratings` too).
+///
+/// Errors: a fit of a trial that is not in `ds`, or one whose simulation fails.
+pub fn trial_report(ds: &Dataset, f: &TrialFit, kind: Option<OccupantType>) -> Result<TrialReport> {
     let r = &f.record;
     let trial = ds
         .trials
