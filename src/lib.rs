@@ -4,7 +4,7 @@
 //! [`error`], [`io`], [`observe`] at the bottom; [`signal`] (plane, pulse, onset); [`data`],
 //! [`modelfile`] and [`rating`] above it; the plant ([`model`]) and the controller ([`control`])
 //! apart, meeting in [`sim`]; then [`fit`], [`population`], [`report`]; the CLI ([`cli`]) thin
-//! on top.
+//! on top, and beside it the Python module (`python`, cargo feature `python`).
 
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
@@ -22,6 +22,8 @@ pub mod model;
 pub mod modelfile;
 pub mod observe;
 pub mod population;
+#[cfg(feature = "python")]
+pub mod python;
 pub mod rating;
 pub mod report;
 pub mod serve;

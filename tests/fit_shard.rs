@@ -53,3 +53,43 @@ fn shards_then_merge_equal_one_run() {
         assert!(String::from_utf8_lossy(&r.stderr).contains("expected K/N"), "--shard {bad}");
     }
 }
+
+/// Cancels once `after` trials are done.
+struct CancelAfter {
+    after: usize,
+    done: std::sync::atomic::AtomicUsize,
+}
+
+impl occufit::observe::Observer for CancelAfter {
+    fn item_done(&self, _: &str) {
+        self.done.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    }
+    fn cancelled(&self) -> bool {
+        self.done.load(std::sync::atomic::Ordering::SeqCst) >= self.after
+    }
+}
+
+#[test]
+fn a_cancelled_fit_starts_and_writes_no_further_trial() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = occufit::data::load_dataset(&Path::new(env!("CARGO_MANIFEST_DIR")).join("volunteer_data/seriesA-braking12-matched")).unwrap();
+    let mut settings = occufit::fit::FitSettings::default();
+    (settings.optimizer.particles, settings.optimizer.iterations) = (8, 3);
+    let opts = occufit::fit::RunOptions {
+        out_dir: dir.path().to_path_buf(),
+        template: None,
+        template_path: None,
+        settings,
+        threads: Some(1),
+        trials: None,
+        force: false,
+        shard: None,
+        merge: false,
+    };
+    let obs = CancelAfter { after: 2, done: Default::default() };
+    let r = occufit::fit::fit_dataset(&ds, &opts, &obs);
+    assert!(matches!(r, Err(occufit::Error::Cancelled)), "{:?}", r.map(|f| f.len()));
+    let mut files: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    files.sort();
+    assert_eq!(files, ["V01.json", "V02.json"]);
+}
