@@ -3,30 +3,36 @@ CARGO ?= cargo
 BIN := target/release/occufit
 DATASET ?= volunteer_data/seriesA-braking12-mismatched
 
-.PHONY: build run compare test lint bench clean
+.PHONY: build run fit compare test lint bench clean
 
 build:
 	$(CARGO) build --release
 
 FITS := fits/$(notdir $(DATASET))
 
-# Fit every trial, classify the occupants, make the default gain sets and the report.
+# The main job: let the data choose the body (forward selection over the mechanisms, see
+# docs/compare.md), then classify the occupants, build the corridors, make the default gain sets
+# and the report, all of the chosen structure. (The base model alone: `make fit`.)
 run: build
 	$(BIN) check $(DATASET)
-	$(BIN) fit $(DATASET) --out $(FITS)
-	$(BIN) types $(DATASET) --fits $(FITS)
-	$(BIN) corridor $(DATASET) --out $(FITS)/corridors.csv
-	$(BIN) defaults $(DATASET) --fits $(FITS) --out $(FITS)/defaults.json
-	$(BIN) report $(DATASET) --fits $(FITS) --defaults $(FITS)/defaults.json --out $(FITS)/report.html
-	@echo "report: $(FITS)/report.html (numbers in $(FITS)/report.json)"
-
-# Let the data choose the body: fit the ladder of structures, then the default sets and the
-# report of the chosen one (about a minute on 2 cores for the shipped braking series).
-compare: build
 	$(BIN) compare $(DATASET) --out $(FITS)/compare
-	$(BIN) defaults $(DATASET) --compare $(FITS)/compare --out $(FITS)/compare/defaults.json
-	$(BIN) report $(DATASET) --compare $(FITS)/compare --defaults $(FITS)/compare/defaults.json --out $(FITS)/compare/report.html
-	@echo "report: $(FITS)/compare/report.html (structures in $(FITS)/compare/compare.json)"
+	$(BIN) types $(DATASET) --compare $(FITS)/compare
+	$(BIN) corridor $(DATASET) --out $(FITS)/corridors.csv
+	$(BIN) defaults $(DATASET) --compare $(FITS)/compare --out $(FITS)/defaults.json
+	$(BIN) report $(DATASET) --compare $(FITS)/compare --defaults $(FITS)/defaults.json --out $(FITS)/report.html
+	@echo "report: $(FITS)/report.html (numbers in $(FITS)/report.json, structures in $(FITS)/compare/compare.json)"
+
+# The base model only: fit every trial, classify, default sets and report of the base model.
+fit: build
+	$(BIN) check $(DATASET)
+	$(BIN) fit $(DATASET) --out $(FITS)/base
+	$(BIN) types $(DATASET) --fits $(FITS)/base
+	$(BIN) defaults $(DATASET) --fits $(FITS)/base --out $(FITS)/base/defaults.json
+	$(BIN) report $(DATASET) --fits $(FITS)/base --defaults $(FITS)/base/defaults.json --out $(FITS)/base/report.html
+	@echo "report: $(FITS)/base/report.html"
+
+# `make compare`: the same as `make run` (kept for the scripts that call it).
+compare: run
 
 test:
 	$(CARGO) test --release --all-targets

@@ -1,11 +1,13 @@
-//! The fit of a richer structure: the ladder's `seat` step (14 parameters: 8 gains, Tr, the
-//! activation lag, the head weight, L4/L5 stiffness, the backrest's stiffness and damping) on
-//! the 22 trials of the shipped mismatched braking series, warm-started from the base fits, on
-//! all threads. Run: `cargo bench --bench compare`. The whole ladder is timed by
-//! `time occufit compare volunteer_data/seriesA-braking12-mismatched --out /tmp/cmp --force`.
+//! The fit of one candidate of the forward selection: `lag+head-weight+lumbar+backrest` (14
+//! parameters: 8 gains, Tr, the activation lag, the head weight, L4/L5 stiffness, the backrest's
+//! stiffness and damping) with the selection's search, on the 22 trials of the shipped
+//! mismatched braking series, warm-started from the base fits, on all threads. Run: `cargo bench
+//! --bench compare`. The whole selection is timed by `time occufit compare
+//! volunteer_data/seriesA-braking12-mismatched --out /tmp/cmp --force`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use occufit::compare::ladder::ladder;
+use occufit::compare::mechanisms::{template, Mechanism};
+use occufit::compare::screening_settings;
 use occufit::fit::{fit_dataset, settings_from_template, FitSettings, RunOptions};
 use occufit::observe::Silent;
 use occufit::signal::Plane;
@@ -19,6 +21,7 @@ fn benches(c: &mut Criterion) {
         let mut settings = FitSettings::default();
         if let Some(t) = template {
             settings_from_template(t, Path::new("seat.json"), &mut settings).unwrap();
+            settings = screening_settings(&settings);
         }
         settings.warm_from = warm.map(Path::to_path_buf);
         let o = RunOptions {
@@ -35,11 +38,12 @@ fn benches(c: &mut Criterion) {
         fit_dataset(&ds, &o, &Silent).unwrap()
     };
     run(&base_dir, None, None);
-    let (cands, _) = ladder(&ds, Plane::Sagittal);
-    let seat = cands.iter().find(|c| c.name == "seat").expect("the ladder has a seat step").template.clone();
+    let seat = template(&[Mechanism::Lag, Mechanism::HeadWeight, Mechanism::Lumbar, Mechanism::Backrest], Plane::Sagittal);
     let mut g = c.benchmark_group("compare/22 trials (mismatched braking)");
     g.sample_size(10);
-    g.bench_function("seat structure, 14 parameters, warm from base", |b| b.iter(|| run(&dir.join("seat"), Some(&seat), Some(&base_dir))));
+    g.bench_function("lag+head-weight+lumbar+backrest, 14 parameters, selection search, warm from base", |b| {
+        b.iter(|| run(&dir.join("seat"), Some(&seat), Some(&base_dir)))
+    });
     g.finish();
     let _ = std::fs::remove_dir_all(&dir);
 }

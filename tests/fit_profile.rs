@@ -13,7 +13,7 @@ use std::path::Path;
 fn profiled_cost_equals_full_cost_at_the_profile_optimum() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("volunteer_data");
     let settings = FitSettings {
-        optimizer: OptimizerSettings { particles: 16, iterations: 8, polish_starts: 1, polish_iterations: 120, simplex_step: 0.08 },
+        optimizer: OptimizerSettings { particles: 16, iterations: 8, polish_starts: 1, polish_iterations: 120, simplex_step: 0.08, probe_starts: 0 },
         ..Default::default()
     };
     let mut checked = 0;

@@ -17,7 +17,7 @@ const G: f64 = 9.80665;
 /// Fit settings small enough for a test.
 pub fn fast_settings() -> FitSettings {
     FitSettings {
-        optimizer: OptimizerSettings { particles: 12, iterations: 15, polish_starts: 1, polish_iterations: 150, simplex_step: 0.08 },
+        optimizer: OptimizerSettings { particles: 12, iterations: 15, polish_starts: 1, polish_iterations: 150, simplex_step: 0.08, probe_starts: 0 },
         ..FitSettings::default()
     }
 }

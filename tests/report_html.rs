@@ -14,7 +14,7 @@ use common::write_model_dataset;
 
 fn fast_settings() -> FitSettings {
     FitSettings {
-        optimizer: OptimizerSettings { particles: 10, iterations: 10, polish_starts: 1, polish_iterations: 100, simplex_step: 0.08 },
+        optimizer: OptimizerSettings { particles: 10, iterations: 10, polish_starts: 1, polish_iterations: 100, simplex_step: 0.08, probe_starts: 0 },
         ..FitSettings::default()
     }
 }

@@ -86,11 +86,13 @@ pub fn run(args: Args) -> Result<()> {
             eprint!("{}", table_text(&f));
             for st in &f.steps {
                 eprintln!(
-                    "step {}: from {} the best is {} (BIC {:+.1}): {}",
+                    "step {}: from {} the best is {} (BIC {:+.1}, lower in {} of {} trials): {}",
                     st.step,
                     st.from,
                     st.best,
                     st.delta_bic,
+                    st.trials_better,
+                    f.candidates.first().map_or(0, |c| c.trials.len()),
                     if st.accepted { "added" } else { "not supported, the selection stops" }
                 );
             }

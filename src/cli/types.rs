@@ -16,6 +16,9 @@ pub struct Args {
     /// Fit folder whose onsets and windows to use (default: fits/<dataset folder name>/ when it exists)
     #[arg(long)]
     pub fits: Option<PathBuf>,
+    /// Use the fits of the structure `occufit compare` chose (its folder; unless --fits)
+    #[arg(long)]
+    pub compare: Option<PathBuf>,
     /// Print JSON instead of a table
     #[arg(long)]
     pub json: bool,
@@ -43,7 +46,11 @@ pub fn run(args: Args) -> Result<()> {
 pub fn classify(args: &Args, obs: &dyn crate::observe::Observer) -> Result<(String, String)> {
     let ds = crate::data::load_dataset(&args.dataset)?;
     let window = super::flags::check_window(args.window_s.unwrap_or(ds.maneuver.default_window_s()))?;
-    let dir = args.fits.clone().unwrap_or_else(|| default_fits_dir(&args.dataset));
+    let dir = match (&args.fits, &args.compare) {
+        (Some(f), _) => f.clone(),
+        (None, Some(c)) => crate::compare::chosen_structure(c)?.0,
+        (None, None) => default_fits_dir(&args.dataset),
+    };
     let planes = ds.maneuver.planes();
     let mut text = String::new();
     let mut json = Vec::new();

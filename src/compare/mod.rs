@@ -31,7 +31,14 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The rule by which the dataset's structure is chosen, as written into `compare.json`.
-pub const RULE: &str = "forward selection on the angle channels: start from the base model; at each step fit every mechanism not yet in the structure (whose prerequisites are) added to it, each warm-started from the structure's fits with the added numbers at their no-effect values; the step's best candidate is the one with the lowest total BIC of the comparison (the sum over the trials of each trial's BIC over the angle channels; among candidates within 2 of the lowest, the one with fewer parameters, then the earlier in the canonical order); it replaces the structure when its total BIC is lower than the structure's by more than 10 (very strong evidence on the scale of Kass and Raftery), otherwise the selection stops and the structure is chosen. Where a parameter sits does not rule a candidate out: a parameter at a physical limit (a stiffness of 0, a reference weight of 1) is an estimate, and a mechanism the data do not use does not lower the BIC by more than its penalty";
+pub const RULE: &str = "forward selection on the angle channels: start from the base model; at each step fit every mechanism not yet in the structure (whose prerequisites are) added to it, each warm-started from the structure's fits with the added numbers at their no-effect values; the step's best candidate is the one with the lowest total BIC of the comparison (the sum over the trials of each trial's BIC over the angle channels; among candidates within 2 of the lowest, the one with fewer parameters, then the earlier in the canonical order); it replaces the structure when its total BIC is lower than the structure's by more than 10 (very strong evidence on the scale of Kass and Raftery) and it lowers the BIC of at least a quarter of the trials and of two (a mechanism of some bodies at least, not a fit of one trial's noise), otherwise the selection stops and the structure is chosen. Where a parameter sits does not rule a candidate out: a parameter at a physical limit (a stiffness of 0, a reference weight of 1) is an estimate, and a mechanism the data do not use does not lower the BIC by more than its penalty";
+
+/// The folder, in the comparison's, of the chosen structure's final fits (its population pass).
+pub const CHOSEN_DIR: &str = "chosen";
+
+/// A step's best candidate must lower the BIC of at least this many trials, and of at least a
+/// quarter of them ([`RULE`]).
+pub const MIN_TRIALS_BETTER: usize = 2;
 
 /// The BIC margin by which a step's best candidate must beat the structure ([`RULE`]).
 pub const BIC_SUPPORT: f64 = 10.0;
@@ -374,6 +381,9 @@ pub struct Step {
     pub best: String,
     /// Its BIC minus the structure's (negative: better).
     pub delta_bic: f64,
+    /// The trials whose BIC it lowers.
+    #[serde(default)]
+    pub trials_better: usize,
     /// Whether it replaced the structure.
     pub accepted: bool,
 }
@@ -608,7 +618,10 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
         let tn: Vec<usize> = sub[1..].iter().map(|e| e.totals.n_params_per_trial).collect();
         let best = best_of(&tried, &tb, &tn);
         let delta = entries[best].totals.bic - from_bic;
-        let accepted = delta < -BIC_SUPPORT;
+        let k = set.iter().position(|&i| i == best).unwrap_or(0);
+        let better = sub[k].trials.iter().zip(&sub[0].trials).filter(|(c, p)| c.bic < p.bic).count();
+        let n_trials = sub[0].trials.len();
+        let accepted = delta < -BIC_SUPPORT && better >= MIN_TRIALS_BETTER.max(n_trials.div_ceil(4));
         // A mechanism that lowered the criterion not at all is not tried again.
         for (k, m) in options.iter().enumerate() {
             if tb[k] >= from_bic {
@@ -622,6 +635,7 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
             tried: tried.iter().zip(&tb).map(|(&i, &b)| (done[i].cand.name.clone(), b)).collect(),
             best: done[best].cand.name.clone(),
             delta_bic: delta,
+            trials_better: better,
             accepted,
         });
         if !accepted {
@@ -631,8 +645,25 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
         cur_idx = best;
     }
     let chosen = done[cur_idx].cand.name.clone();
-    let fits_name = chosen.clone();
-    finish(ds, plane, entries, skipped, steps, chosen, fits_name, None, opts)
+    // The population pass of the chosen structure (`<out>/chosen/`): parameters a trial's fit put
+    // at a search bound are held at the population's median where that trial's BIC supports it.
+    let c = done[cur_idx].cand.clone();
+    let mut settings = done[cur_idx].settings.clone();
+    settings.population = Some(crate::fit::Population::of(&done[cur_idx].fits));
+    settings.warm_from = Some(done[cur_idx].dir.clone());
+    let dir = opts.out_dir.join(CHOSEN_DIR);
+    let Some(fits) = fit_candidate(ds, &c, &settings, &dir, opts, "chosen (population pass):", obs)? else {
+        return Ok(Outcome::Waiting { step: steps.len() + 1, candidates: vec![format!("{chosen} (population pass)")], fitted: opts.shard.is_some() });
+    };
+    let fin = Fitted { cand: c, fits, settings, dir, step: done[cur_idx].step, parent: done[cur_idx].parent.clone() };
+    let mut final_entry = entries_of(ds, plane, std::slice::from_ref(&fin), opts)?.pop();
+    if let Some(e) = &mut final_entry {
+        // Its criterion beside the selection's fits of the structure (the same trials).
+        let mut pair = vec![entries[cur_idx].clone(), e.clone()];
+        common_criteria(&mut pair, &[done[cur_idx].fits.as_slice(), fin.fits.as_slice()]);
+        *e = pair.pop().expect("two entries");
+    }
+    finish(ds, plane, entries, skipped, steps, chosen, CHOSEN_DIR.into(), final_entry, opts)
 }
 
 /// Every fitted candidate's entry (in order) and the fits behind them.

@@ -306,7 +306,7 @@ mod tests {
 
     #[test]
     fn typed_setter_gives_the_json_round_trips_model() {
-        let mut m = crate::modelfile::example_model(Plane::Sagittal);
+        let mut m = crate::modelfile::blocks::example_model(Plane::Sagittal);
         m.contacts.as_mut().unwrap()[0].name = None;
         let j = serde_json::to_value(&m).unwrap();
         let paths = [

@@ -59,6 +59,12 @@ pub struct ParameterReport {
     /// off or at its extreme, not a search that stopped short.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub at_limit: bool,
+    /// `true` when the trial does not determine it and it is held at the population's value:
+    /// its own fit put it at a search bound, and holding it at the median of the trials that do
+    /// determine it is supported by the trial's BIC (`FitSettings::population`); its interval is
+    /// then the population's 16-84 % range.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub population: bool,
     /// `true` when not at a bound and `rel_half_width_95` is at most [`MAX_REL_HALF_WIDTH`].
     pub identified: bool,
 }
@@ -174,6 +180,7 @@ pub fn identify<const N: usize>(problem: &TrialProblem<N>, unit: &[f64], names: 
             rel_half_width_95: rel.min(1e6),
             at_bound,
             at_limit,
+            population: false,
             identified: !at_bound && !at_limit && rel <= MAX_REL_HALF_WIDTH,
         });
     }

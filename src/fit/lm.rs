@@ -81,6 +81,11 @@ fn weights<const N: usize>(problem: &TrialProblem<N>, res: &[Vec<f64>]) -> Vec<f
 /// Polish `start` (unit cube) by bounded, re-weighted Levenberg-Marquardt; the result is never
 /// worse than the start.
 pub fn polish<const N: usize>(problem: &TrialProblem<N>, start: &[f64], s: &LmSettings) -> Optimum {
+    polish_holding(problem, start, s, &[])
+}
+
+/// [`polish`] with the coordinates `hold` held at their start values.
+pub fn polish_holding<const N: usize>(problem: &TrialProblem<N>, start: &[f64], s: &LmSettings, hold: &[usize]) -> Optimum {
     let d = start.len();
     let mut u: Vec<f64> = start.iter().map(|x| x.clamp(0.0, 1.0)).collect();
     let (mut res, mut cost) = residuals(problem, &u);
@@ -98,7 +103,7 @@ pub fn polish<const N: usize>(problem: &TrialProblem<N>, start: &[f64], s: &LmSe
         // perception: integrated once (the same numbers as a whole run each).
         let pre = problem.pre_perception(&problem.space.values(&u));
         let high = problem.space.layout.high_gain_indices();
-        for j in 0..d {
+        for j in (0..d).filter(|j| !hold.contains(j)) {
             let h = if u[j] + s.fd_step <= 1.0 { s.fd_step } else { -s.fd_step };
             let mut up = u.clone();
             up[j] += h;
@@ -120,7 +125,7 @@ pub fn polish<const N: usize>(problem: &TrialProblem<N>, start: &[f64], s: &LmSe
         let a = &jt * &jac;
         let g = &jt * &r0;
         // Active set: a coordinate on a bound whose descent direction leaves the cube.
-        let free: Vec<usize> = (0..d).filter(|&j| !((u[j] <= 0.0 && g[j] > 0.0) || (u[j] >= 1.0 && g[j] < 0.0))).collect();
+        let free: Vec<usize> = (0..d).filter(|&j| !(hold.contains(&j) || (u[j] <= 0.0 && g[j] > 0.0) || (u[j] >= 1.0 && g[j] < 0.0))).collect();
         if free.is_empty() {
             break;
         }

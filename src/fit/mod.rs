@@ -75,6 +75,106 @@ pub struct FitSettings {
     /// alone, and a recorded belt force is a check of the fit's prediction, not a target.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub fit_belt_force: bool,
+    /// The population pass: with the population of the dataset's fits of this structure (the
+    /// warm starts), each trial's parameters that its own fit put at a search bound are held at
+    /// the population's median and the others refitted, where the trial's data do not determine
+    /// them; no search otherwise ([`Population`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub population: Option<Population>,
+}
+
+/// A structure's parameters over a dataset's trials: per parameter, the 16, 50 and 84 %
+/// quantiles of the fits that determine it (not at a search bound; at a physical limit counts),
+/// in the parameter's own unit; parameters with fewer than three such fits have none.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Population {
+    /// Parameter name -> [16 %, 50 %, 84 %] quantiles.
+    pub quantiles: std::collections::BTreeMap<String, [f64; 3]>,
+}
+
+impl Population {
+    /// The population of `fits` (one structure's fits of a dataset's trials).
+    pub fn of(fits: &[TrialFit]) -> Population {
+        let mut by: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+        for f in fits {
+            for p in &f.record.parameters {
+                if !p.at_bound && p.value.is_finite() {
+                    by.entry(p.name.clone()).or_default().push(p.value);
+                }
+            }
+        }
+        let q = |v: &[f64], p: f64| {
+            let x = p * (v.len() - 1) as f64;
+            let (i, fr) = (x.floor() as usize, x - x.floor());
+            if i + 1 < v.len() {
+                v[i] + fr * (v[i + 1] - v[i])
+            } else {
+                v[i]
+            }
+        };
+        let quantiles = by
+            .into_iter()
+            .filter(|(_, v)| v.len() >= 3)
+            .map(|(k, mut v)| {
+                v.sort_by(|a, b| a.total_cmp(b));
+                (k, [q(&v, 0.16), q(&v, 0.5), q(&v, 0.84)])
+            })
+            .collect();
+        Population { quantiles }
+    }
+}
+
+/// How much a trial's cost may rise when a parameter its fit put at a search bound is held at the
+/// population's median (relative): within it the trial's data do not determine the parameter.
+pub const POPULATION_COST_SLACK: f64 = 0.01;
+
+/// The population pass of one trial ([`FitSettings::population`]): from the trial's own fit
+/// `warm`, each parameter it put at a search bound (one at a time, in layout order) held at the
+/// population's median and the rest polished by the Levenberg-Marquardt; kept when the trial's
+/// cost rises by at most [`POPULATION_COST_SLACK`] and its BIC (over the angle channels, the
+/// free fit's effective sample sizes) is at most the free fit's, which has the parameter more.
+/// Returns the values, their evaluation and the held parameters' indices.
+fn held_optimum<const N: usize>(problem: &TrialProblem<N>, pop: &Population, warm: &ModelFile, job: &Job) -> (Vec<f64>, problem::Evaluation, Vec<usize>) {
+    let lay = &problem.space.layout;
+    let v0 = lay.pack_model_or(warm, &job.template);
+    let ev0 = problem.evaluate_values(&v0);
+    let rec: Option<FitRecord> = warm.fit.clone().and_then(|f| serde_json::from_value(f).ok());
+    let at_bound: Vec<String> = rec.map(|r| r.parameters.iter().filter(|p| p.at_bound).map(|p| p.name.clone()).collect()).unwrap_or_default();
+    let hold: Vec<usize> = (0..lay.len()).filter(|&i| at_bound.contains(&lay.names()[i]) && pop.quantiles.contains_key(&lay.names()[i])).collect();
+    // The angle channels' BIC, with the free fit's effective sample sizes for every point.
+    let angles = |ev: &problem::Evaluation| -> Vec<Vec<f64>> {
+        problem.targets.iter().zip(&ev.residuals_deg).filter(|(t, _)| t.name != BELT_CHANNEL).map(|(_, r)| r.clone()).collect()
+    };
+    let free = identify::information_criteria(&angles(&ev0), &[], problem.space.dim());
+    let bic_of = |ev: &problem::Evaluation, held: usize| -> Option<f64> {
+        let h = identify::information_criteria(&angles(ev), &[], problem.space.dim() - held);
+        if h.channels.len() != free.channels.len() {
+            return None;
+        }
+        let ll: f64 =
+            h.channels.iter().zip(&free.channels).map(|(h, f)| -0.5 * f.n_effective * ((2.0 * std::f64::consts::PI * h.variance_deg2).ln() + 1.0)).sum();
+        Some(h.k as f64 * free.n_effective.max(1.0).ln() - 2.0 * ll)
+    };
+    let c0 = problem.cost_of(&ev0);
+    let (mut best_v, mut best_ev, mut held): (Vec<f64>, problem::Evaluation, Vec<usize>) = (v0, ev0, Vec::new());
+    for &j in &hold {
+        let mut trial_hold = held.clone();
+        trial_hold.push(j);
+        let median = pop.quantiles[&lay.names()[j]][1];
+        let mut u: Vec<f64> = best_v.iter().enumerate().map(|(i, &x)| problem.space.unit(i, x).clamp(0.0, 1.0)).collect();
+        u[j] = problem.space.unit(j, median).clamp(0.0, 1.0);
+        let o = lm::polish_holding(problem, &u, &lm::LmSettings { max_iters: 30, ..Default::default() }, &trial_hold);
+        let mut vh = problem.space.values(&o.unit);
+        for &i in &trial_hold {
+            vh[i] = if i == j { median } else { best_v[i] };
+        }
+        let evh = problem.evaluate_values(&vh);
+        let ch = problem.cost_of(&evh);
+        if ch <= c0 * (1.0 + POPULATION_COST_SLACK) && bic_of(&evh, trial_hold.len()).is_some_and(|b| b <= free.bic) {
+            (best_v, best_ev, held) = (vh, evh, trial_hold);
+        }
+    }
+    (best_v, best_ev, held)
 }
 
 impl FitSettings {
@@ -362,11 +462,28 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
     // Per-trial seed: the user's seed mixed with the trial id and plane (thread-count independent).
     let seed = fnv1a(&[&settings.seed.to_le_bytes(), job.trial.id.as_bytes(), job.plane.as_str().as_bytes()]);
     let warm = warm_starts(&problem, job, settings.optimizer.probe_starts);
-    let (opt, stand_in) =
-        optimize::optimize_dense(&problem, &settings.optimizer, seed, &warm).map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
-    let (values, ev) = nested_optimum(&problem, &opt.unit, job);
+    let (values, ev, held, stand_in) = match (&settings.population, job.warm.first()) {
+        (Some(pop), Some(w)) => {
+            let (v, e, h) = held_optimum(&problem, pop, w, job);
+            (v, e, h, None)
+        }
+        _ => {
+            let (opt, stand_in) = optimize::optimize_dense(&problem, &settings.optimizer, seed, &warm)
+                .map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
+            let (v, e) = nested_optimum(&problem, &opt.unit, job);
+            (v, e, Vec::new(), stand_in)
+        }
+    };
     let unit: Vec<f64> = values.iter().enumerate().map(|(i, &v)| problem.space.unit(i, v).clamp(0.0, 1.0)).collect();
-    let ident = identify::identify(&problem, &unit, &names);
+    let mut ident = identify::identify(&problem, &unit, &names);
+    if let Some(pop) = &settings.population {
+        for &i in &held {
+            let p = &mut ident.parameters[i];
+            let q = pop.quantiles[&p.name];
+            (p.at_bound, p.at_limit, p.identified, p.population) = (false, false, false, true);
+            (p.lower_95, p.upper_95) = (q[0].min(p.value), q[2].max(p.value));
+        }
+    }
     let cost = problem.cost_of(&ev);
     let t_rel: Vec<f64> = problem.out_times.iter().map(|t| t - job.onset_s).collect();
     let channels = problem
@@ -425,7 +542,13 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
         n_simulations: problem.evaluations() + stand_in.map_or(0, |s| s.simulations),
         wall_time_s: start.elapsed().as_secs_f64(),
         optimizer: *o,
-        optimizer_description: optimize::describe_dense(o, problem.has_profile() && job.warm.is_empty(), stand_in),
+        optimizer_description: match &settings.population {
+            Some(_) => format!(
+                "population pass: from the trial's own fit (the warm start), each parameter it put at a search bound held, one at a time, at the median of the trials that determine it and the rest polished by the bounded, re-weighted Levenberg-Marquardt (30 Jacobians), kept where the trial's cost rises by at most 1 % and its BIC over the angle channels does not rise (held: {})",
+                if held.is_empty() { "none".to_string() } else { held.iter().map(|&i| names[i].clone()).collect::<Vec<_>>().join(", ") }
+            ),
+            None => optimize::describe_dense(o, problem.has_profile() && job.warm.is_empty(), stand_in),
+        },
         bounds: settings.bounds,
         seed: settings.seed,
         hash: job.hash.clone(),

@@ -416,7 +416,7 @@ fn types<'py>(
     bounds: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
     let dir = dataset_arg(py, dataset_or_path)?.dir.clone();
-    let args = cli::types::Args { dataset: dir, fits: path_opt(fits)?, json: true, bounds: choice(bounds, "bounds")?, window_s };
+    let args = cli::types::Args { dataset: dir, fits: path_opt(fits)?, compare: None, json: true, bounds: choice(bounds, "bounds")?, window_s };
     let (_, json) = run::run(py, &Progress::Silent, move |obs| cli::types::classify(&args, obs))?;
     json_text(py, &json)
 }

@@ -457,12 +457,97 @@ th, td { border: 1px solid #ddd; padding: 3px 6px; text-align: left; vertical-al
 th { background: #f4f4f4; } td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
 .g { padding: 1px 6px; border-radius: 3px; color: #fff; font-size: 0.9em; }
 .excellent { background: #1a7f37; } .good { background: #4c9a2a; } .fair { background: #c98a00; } .poor { background: #c0392b; }
-.id { color: #1a7f37; font-weight: bold; } .bound { color: #c0392b; font-weight: bold; } .unid { color: #888; }
+.id { color: #1a7f37; font-weight: bold; } .bound { color: #c0392b; font-weight: bold; } .limit { color: #7a5c00; font-weight: bold; } .summary { border: 1px solid #bbb; background: #f7f7f2; padding: 0.4em 1em; margin: 0.8em 0; } .unid { color: #888; }
 .slack { color: #d62728; font-weight: bold; } .average { color: #2ca02c; font-weight: bold; } .tense { color: #1f77b4; font-weight: bold; }
 .grid { display: flex; flex-wrap: wrap; gap: 8px; } .grid > div { border: 1px solid #eee; }
 .note { color: #555; font-size: 0.9em; } nav a { margin-right: 1em; } svg { display: block; }
 .warn { color: #8a5a00; }
 "#;
+
+/// The box at the top: which body the fits are of and why, and how well they fit (shares of the
+/// rated channels at or above 0.8, parameters at a search bound and at a physical limit, the
+/// default sets' ratings), so that a reader sees at once whether the fits are good.
+pub fn summary(data: &ReportData) -> String {
+    let mut h = String::from("<div class=\"summary\">\n");
+    match &data.structures {
+        Some(c) => {
+            let path: Vec<String> = c.steps.iter().filter(|s| s.accepted).map(|s| format!("{} (BIC {:+.0})", esc(&s.best), s.delta_bic)).collect();
+            let stop = c.steps.iter().find(|s| !s.accepted).map(|s| {
+                format!(
+                    "; the selection stopped at step {}: its best, <code>{}</code>, changed the BIC by {:+.1} (a mechanism is added only below {:+.0})",
+                    s.step,
+                    esc(&s.best),
+                    s.delta_bic,
+                    -crate::compare::BIC_SUPPORT
+                )
+            });
+            let why = if c.steps.is_empty() {
+                format!("the lowest total BIC among the {} given models", c.candidates.len())
+            } else {
+                format!(
+                    "forward selection over the mechanisms on the angle channels: base{}{}",
+                    path.iter().map(|p| format!(" &rarr; {p}")).collect::<String>(),
+                    stop.unwrap_or_else(|| "; no mechanism left to try".into())
+                )
+            };
+            let _ = writeln!(h, "<p><b>Body: <code>{}</code></b>, chosen by {}.</p>", esc(&c.chosen), why);
+        }
+        None => {
+            let _ = writeln!(h, "<p><b>Body: the fits' own template</b> (no structure comparison; <code>occufit compare</code> lets the data choose, see <code>make run</code>).</p>");
+        }
+    }
+    // Fit quality: per channel, the share of rated trials (measured peak >= 3 deg) rated >= 0.8.
+    let mut names: Vec<String> = Vec::new();
+    for t in &data.trials {
+        for c in &t.channels {
+            if !names.contains(&c.name) && t.iso18571.contains_key(&c.name) {
+                names.push(c.name.clone());
+            }
+        }
+    }
+    let mut parts = Vec::new();
+    let mut good = true;
+    for n in &names {
+        let mut v: Vec<f64> = data
+            .trials
+            .iter()
+            .filter(|t| t.channels.iter().any(|c| &c.name == n && c.peak_measured_deg.abs() >= crate::compare::MIN_RATED_PEAK_DEG))
+            .filter_map(|t| t.iso18571.get(n).map(|r| r.overall))
+            .collect();
+        if v.is_empty() {
+            continue;
+        }
+        v.sort_by(|a, b| a.total_cmp(b));
+        let share = v.iter().filter(|&&x| x >= 0.8).count() as f64 / v.len() as f64;
+        good &= share >= 0.85;
+        parts.push(format!("{} rated &ge; 0.8 in {:.0} % of {} trials (median {:.2})", esc(&pretty_channel(n)), 100.0 * share, v.len(), v[v.len() / 2]));
+    }
+    let n_par: usize = data.trials.iter().map(|t| t.parameters.len()).sum();
+    let count = |f: &dyn Fn(&ParameterReport) -> bool| data.trials.iter().flat_map(|t| &t.parameters).filter(|p| f(p)).count() as f64 / n_par.max(1) as f64;
+    let (bound, limit, ident) = (count(&|p| p.at_bound), count(&|p| p.at_limit), count(&|p| p.identified));
+    let _ = writeln!(
+        h,
+        "<p><b>Fits: {}.</b> {}. Parameters: {:.0} % at a search bound, {:.0} % at a physical limit, {:.0} % identified.</p>",
+        if good { "good" } else { "poor in some trials" },
+        parts.join("; "),
+        100.0 * bound,
+        100.0 * limit,
+        100.0 * ident
+    );
+    let mut sets = Vec::new();
+    for n in &names {
+        let v: Vec<f64> = data.default_sets.iter().filter_map(|s| s.iso18571.get(n).map(|r| r.overall)).collect();
+        if !v.is_empty() {
+            let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+            sets.push(format!("{} {:.2} to {:.2}", esc(&pretty_channel(n)), lo, v.iter().copied().fold(f64::NEG_INFINITY, f64::max)));
+        }
+    }
+    if !sets.is_empty() {
+        let _ = writeln!(h, "<p><b>Default sets</b> against their target curves: {}.</p>", sets.join("; "));
+    }
+    h.push_str("</div>\n");
+    h
+}
 
 /// Render the report as one self-contained HTML document.
 pub fn to_html(data: &ReportData) -> Result<String> {
@@ -489,6 +574,7 @@ pub fn to_html(data: &ReportData) -> Result<String> {
         esc(&data.defaults_source),
         esc(&data.occufit_version)
     );
+    h.push_str(&summary(data));
     h.push_str(&format!("<nav><a href=\"#corridors\">Corridors and default sets</a><a href=\"#types\">Occupant types</a><a href=\"#parameters\">Fitted parameters</a><a href=\"#ratings\">ISO/TS 18571 ratings</a><a href=\"#traces\">Traces per trial</a><a href=\"#reading\">How the data were read</a>{}</nav>\n", if data.structures.is_some() { "<a href=\"#structures\">Model structures</a>" } else { "" }));
     if let Some(c) = &data.structures {
         h.push_str(&super::structures::section(c)?);
@@ -570,7 +656,7 @@ pub fn to_html(data: &ReportData) -> Result<String> {
     }
 
     // Parameters.
-    h.push_str("<h2 id=\"parameters\">Fitted parameters</h2>\n<p class=\"note\">Value and 95 % interval per trial. Marks: <span class=\"id\">&#10003;</span> identified (not at a bound, interval half-width at most 20 % of the value), <span class=\"bound\">B</span> at a search bound, <span class=\"unid\">~</span> not identified. Gains in 1/s^2 (kp) and 1/s (kd).</p>\n");
+    h.push_str("<h2 id=\"parameters\">Fitted parameters</h2>\n<p class=\"note\">Value and 95 % interval per trial. Marks: <span class=\"id\">&#10003;</span> identified (not at a bound, interval half-width at most 20 % of the value), <span class=\"bound\">B</span> at a search bound (the data may want a value beyond it), <span class=\"limit\">L</span> at a physical limit (a stiffness or lag of 0, a reference weight of 0 or 1, a rigid contact: an estimate), <span class=\"unid\">~</span> not identified. Gains in 1/s^2 (kp) and 1/s (kd).</p>\n");
     if let Some(first) = data.trials.first() {
         h.push_str("<table>\n<tr><th>trial</th><th>type</th><th>cost</th><th>onset (s)</th>");
         for p in &first.parameters {
@@ -592,6 +678,8 @@ pub fn to_html(data: &ReportData) -> Result<String> {
                     ("&#10003;", "id")
                 } else if p.at_bound {
                     ("B", "bound")
+                } else if p.at_limit {
+                    ("L", "limit")
                 } else {
                     ("~", "unid")
                 };

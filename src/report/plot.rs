@@ -58,6 +58,9 @@ pub struct Plot {
     pub lines: Vec<Line>,
     /// Fixed x range; default: the data's.
     pub x_range: Option<(f64, f64)>,
+    /// A category axis: the x values 0, 1, 2, ... are these categories (ticks at the integers
+    /// only, labelled by name); the x range is then (-0.5, n - 0.5).
+    pub x_categories: Option<Vec<String>>,
 }
 
 impl Band {
@@ -121,6 +124,9 @@ fn ranges(p: &Plot) -> ((f64, f64), (f64, f64)) {
     if let Some(r) = p.x_range {
         (x0, x1) = r;
     }
+    if let Some(c) = &p.x_categories {
+        (x0, x1) = (-0.5, c.len().max(1) as f64 - 0.5);
+    }
     if x1 <= x0 {
         x1 = x0 + 1.0;
     }
@@ -143,17 +149,41 @@ pub fn render(p: &Plot) -> Result<String> {
             .y_label_area_size(52)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc(&p.x_label)
+        // Tick labels with as many decimals as the axis' span needs (a rating axis of 0 to 1
+        // reads 0.2, 0.4, ..., not 0, 0, 1, 1).
+        let y_dec = if y1 - y0 >= 20.0 {
+            0
+        } else if y1 - y0 >= 2.0 {
+            1
+        } else {
+            2
+        };
+        let x_dec = if x1 - x0 >= 20.0 { 0 } else { 1 };
+        let cats = p.x_categories.clone();
+        let x_fmt = move |x: &f64| match &cats {
+            Some(c) => {
+                let i = x.round();
+                if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < c.len() {
+                    c[i as usize].clone()
+                } else {
+                    String::new()
+                }
+            }
+            None => format!("{:.*}", x_dec, if x.abs() < 1e-9 { 0.0 } else { *x }),
+        };
+        let y_fmt = move |y: &f64| format!("{:.*}", y_dec, if y.abs() < 1e-9 { 0.0 } else { *y });
+        let mut mesh = chart.configure_mesh();
+        mesh.x_desc(&p.x_label)
             .y_desc(&p.y_label)
             .light_line_style(RGBColor(235, 235, 235))
             .bold_line_style(RGBColor(215, 215, 215))
             .label_style(("sans-serif", 12))
-            .x_label_formatter(&|x| format!("{:.1}", if x.abs() < 1e-9 { 0.0 } else { *x }))
-            .y_label_formatter(&|y| format!("{:.0}", if y.abs() < 0.5 { 0.0 } else { *y }))
-            .draw()
-            .map_err(err)?;
+            .x_label_formatter(&x_fmt)
+            .y_label_formatter(&y_fmt);
+        if let Some(c) = &p.x_categories {
+            mesh.x_labels(c.len().max(2));
+        }
+        mesh.draw().map_err(err)?;
         let mut labelled = false;
         for b in &p.bands {
             let style = rgb(b.color).mix(b.opacity).filled();
