@@ -1,5 +1,5 @@
-//! `occufit compare <dataset> [--candidates ladder | --models A.json,B.json] [--out DIR]`: fit
-//! every candidate structure to every trial and let the data choose (`compare`).
+//! `occufit compare <dataset> [--candidates forward | --models A.json,B.json] [--out DIR]`: let
+//! the data choose the body: forward selection over the mechanisms (`compare`).
 
 use super::flags::{RunFlags, SearchFlags};
 use crate::compare::{run_compare, Candidates, CompareFile, CompareOptions, Outcome};

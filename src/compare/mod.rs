@@ -519,7 +519,7 @@ fn run_models(ds: &Dataset, plane: Plane, paths: &[PathBuf], opts: &CompareOptio
         return Ok(Outcome::Waiting { step: 0, candidates: cands.iter().map(|c| c.name.clone()).collect(), fitted: true });
     }
     let all: Vec<usize> = (0..done.len()).collect();
-    let mut entries = entries_of(ds, plane, &done, opts)?;
+    let mut entries = entries_of(ds, plane, &done, opts, Ratings::With)?;
     let fits: Vec<&[TrialFit]> = done.iter().map(|f| f.fits.as_slice()).collect();
     let bic = totals_over(&mut entries, &fits, &all);
     let n_params: Vec<usize> = entries.iter().map(|e| e.totals.n_params_per_trial).collect();
@@ -569,7 +569,7 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
     let mut steps: Vec<Step> = Vec::new();
     // Each candidate's entry, computed once; its AIC and BIC are those of the comparison of
     // the step that fitted it (the base model's: of step 1).
-    let mut entries: Vec<CandidateEntry> = entries_of(ds, plane, &done, opts)?;
+    let mut entries: Vec<CandidateEntry> = entries_of(ds, plane, &done, opts, Ratings::Without)?;
     let mut dropped: Vec<Mechanism> = Vec::new();
     for step in 1.. {
         let options: Vec<Mechanism> =
@@ -598,7 +598,7 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
         if !missing.is_empty() {
             return Ok(Outcome::Waiting { step, candidates: missing, fitted: opts.shard.is_some() });
         }
-        entries.extend(entries_of(ds, plane, &done[entries.len()..], opts)?);
+        entries.extend(entries_of(ds, plane, &done[entries.len()..], opts, Ratings::Without)?);
         // The step's comparison: the structure and its children (the common effective sample
         // sizes come from the best-fitting of them).
         let mut set = vec![cur_idx];
@@ -656,7 +656,22 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
         return Ok(Outcome::Waiting { step: steps.len() + 1, candidates: vec![format!("{chosen} (population pass)")], fitted: opts.shard.is_some() });
     };
     let fin = Fitted { cand: c, fits, settings, dir, step: done[cur_idx].step, parent: done[cur_idx].parent.clone() };
-    let mut final_entry = entries_of(ds, plane, std::slice::from_ref(&fin), opts)?.pop();
+    // Ratings for the selection's path (the base model, each step's best) and the final fits.
+    let mut path: Vec<usize> = vec![0];
+    for st in &steps {
+        if let Some(i) = done.iter().position(|f| f.cand.name == st.best) {
+            path.push(i);
+        }
+    }
+    for i in path {
+        let mut rated = entries_of(ds, plane, &done[i..i + 1], opts, Ratings::With)?.remove(0);
+        for (r, e) in rated.trials.iter_mut().zip(&entries[i].trials) {
+            (r.aic, r.bic) = (e.aic, e.bic);
+        }
+        (rated.totals.aic, rated.totals.bic) = (entries[i].totals.aic, entries[i].totals.bic);
+        entries[i] = rated;
+    }
+    let mut final_entry = entries_of(ds, plane, std::slice::from_ref(&fin), opts, Ratings::With)?.pop();
     if let Some(e) = &mut final_entry {
         // Its criterion beside the selection's fits of the structure (the same trials).
         let mut pair = vec![entries[cur_idx].clone(), e.clone()];
@@ -667,7 +682,7 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
 }
 
 /// Every fitted candidate's entry (in order) and the fits behind them.
-fn entries_of(ds: &Dataset, plane: Plane, done: &[Fitted], opts: &CompareOptions) -> Result<Vec<CandidateEntry>> {
+fn entries_of(ds: &Dataset, plane: Plane, done: &[Fitted], opts: &CompareOptions, ratings: Ratings) -> Result<Vec<CandidateEntry>> {
     let pool = match opts.threads {
         Some(n) => Some(rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build().map_err(|e| Error::Invalid(format!("cannot start {n} threads: {e}")))?),
         None => None,
@@ -675,7 +690,7 @@ fn entries_of(ds: &Dataset, plane: Plane, done: &[Fitted], opts: &CompareOptions
     let build = || -> Result<Vec<CandidateEntry>> {
         done.iter()
             .map(|f| {
-                let mut e = candidate_entry(ds, plane, &f.cand, &f.fits, &f.settings, &opts.out_dir, &f.dir)?;
+                let mut e = candidate_entry(ds, plane, &f.cand, &f.fits, &f.settings, &opts.out_dir, &f.dir, ratings)?;
                 e.step = f.step;
                 e.parent = f.parent.clone();
                 Ok(e)
@@ -858,7 +873,25 @@ fn belt_check(w: &Window, fitted: bool) -> Option<BeltCheck> {
     })
 }
 
-fn candidate_entry(ds: &Dataset, plane: Plane, c: &Candidate, fits: &[TrialFit], settings: &FitSettings, out: &Path, dir: &Path) -> Result<CandidateEntry> {
+/// Whether an entry's channels get their ISO/TS 18571 ratings (at 10 kHz with DTW they are most of
+/// a comparison's time outside the fits: the selection's other candidates go without).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ratings {
+    With,
+    Without,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn candidate_entry(
+    ds: &Dataset,
+    plane: Plane,
+    c: &Candidate,
+    fits: &[TrialFit],
+    settings: &FitSettings,
+    out: &Path,
+    dir: &Path,
+    ratings: Ratings,
+) -> Result<CandidateEntry> {
     use rayon::prelude::*;
     let by_id: BTreeMap<&str, &TrialFit> = fits.iter().map(|f| (f.record.trial_id.as_str(), f)).collect();
     let trials: Vec<TrialEntry> = fits
@@ -879,7 +912,7 @@ fn candidate_entry(ds: &Dataset, plane: Plane, c: &Candidate, fits: &[TrialFit],
                 }
                 let peak = ty.iter().fold(0.0f64, |a, v| a.max(v.abs()));
                 let rmse = if ty.is_empty() { 0.0 } else { (ty.iter().zip(&cy).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() / ty.len() as f64).sqrt() };
-                let rt = rate((&tt, &ty), (&tt, &cy)).ok();
+                let rt = if ratings == Ratings::With { rate((&tt, &ty), (&tt, &cy)).ok() } else { None };
                 channels.push(ChannelEntry {
                     name: name.clone(),
                     rmse_deg: rmse,
@@ -940,6 +973,7 @@ fn candidate_entry(ds: &Dataset, plane: Plane, c: &Candidate, fits: &[TrialFit],
     }
     let channels = ch
         .into_iter()
+        .filter(|(_, v)| !v.is_empty())
         .map(|(name, mut v)| {
             let n = v.len();
             let f = |thr: f64, v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().filter(|&&x| x >= thr).count() as f64 / v.len() as f64 };

@@ -64,7 +64,7 @@ pub struct FitSettings {
     /// refused.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub scale_by_subject: bool,
-    /// A folder of earlier fits (of a simpler structure, e.g. the previous step of a ladder)
+    /// A folder of earlier fits (of a simpler structure, e.g. the parent of a candidate in `occufit compare`)
     /// whose fit file of each trial is a warm start: its gains, `Tr` and whatever free
     /// parameters it has; the added parameters start at the template's values. The warm file's
     /// bytes enter the fit's hash.
