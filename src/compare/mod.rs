@@ -31,14 +31,17 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The rule by which the dataset's structure is chosen, as written into `compare.json`.
-pub const RULE: &str = "forward selection on the angle channels: start from the base model; at each step fit every mechanism not yet in the structure (whose prerequisites are) added to it, each warm-started from the structure's fits with the added numbers at their no-effect values; the step's best candidate is the one with the lowest total BIC of the comparison (the sum over the trials of each trial's BIC over the angle channels; among candidates within 2 of the lowest, the one with fewer parameters, then the earlier in the canonical order); it replaces the structure when its total BIC is lower than the structure's by more than 10 (very strong evidence on the scale of Kass and Raftery) and it lowers the BIC of at least a quarter of the trials and of two (a mechanism of some bodies at least, not a fit of one trial's noise), otherwise the selection stops and the structure is chosen. Where a parameter sits does not rule a candidate out: a parameter at a physical limit (a stiffness of 0, a reference weight of 1) is an estimate, and a mechanism the data do not use does not lower the BIC by more than its penalty";
+pub const RULE: &str = "forward selection on the angle channels: start from the base model; at each step fit every mechanism not yet in the structure (whose prerequisites are) added to it, each warm-started from the structure's fits with the added numbers at their no-effect values; the step's best candidate is the one with the lowest total BIC of the comparison (the sum over the trials of each trial's BIC over the angle channels; among candidates within 2 of the lowest, the one with fewer parameters, then the earlier in the canonical order); it replaces the structure when its total BIC is lower than the structure's by more than 10 + 2 per trial (very strong evidence overall on the scale of Kass and Raftery, and positive evidence per trial) and it lowers the BIC of at least a quarter of the trials and of three (all of a smaller dataset: a mechanism of some bodies at least, not a fit of a few trials' noise), otherwise the selection stops and the structure is chosen. Where a parameter sits does not rule a candidate out: a parameter at a physical limit (a stiffness of 0, a reference weight of 1) is an estimate, and a mechanism the data do not use does not lower the BIC by more than its penalty";
 
 /// The folder, in the comparison's, of the chosen structure's final fits (its population pass).
 pub const CHOSEN_DIR: &str = "chosen";
 
-/// A step's best candidate must lower the BIC of at least this many trials, and of at least a
-/// quarter of them ([`RULE`]).
-pub const MIN_TRIALS_BETTER: usize = 2;
+/// A step's best candidate must lower the BIC of at least this many trials (all of them in a
+/// smaller dataset), and of at least a quarter of them ([`RULE`]).
+pub const MIN_TRIALS_BETTER: usize = 3;
+
+/// Per trial, the step's BIC margin grows by this ([`RULE`]: positive evidence per trial).
+pub const BIC_SUPPORT_PER_TRIAL: f64 = 2.0;
 
 /// The BIC margin by which a step's best candidate must beat the structure ([`RULE`]).
 pub const BIC_SUPPORT: f64 = 10.0;
@@ -571,6 +574,7 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
     // the step that fitted it (the base model's: of step 1).
     let mut entries: Vec<CandidateEntry> = entries_of(ds, plane, &done, opts, Ratings::Without)?;
     let mut dropped: Vec<Mechanism> = Vec::new();
+    let mut failed_once: Vec<Mechanism> = Vec::new();
     for step in 1.. {
         let options: Vec<Mechanism> =
             offered.iter().copied().filter(|m| !current.contains(m) && !dropped.contains(m) && m.requires().iter().all(|r| current.contains(r))).collect();
@@ -621,11 +625,15 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
         let k = set.iter().position(|&i| i == best).unwrap_or(0);
         let better = sub[k].trials.iter().zip(&sub[0].trials).filter(|(c, p)| c.bic < p.bic).count();
         let n_trials = sub[0].trials.len();
-        let accepted = delta < -BIC_SUPPORT && better >= MIN_TRIALS_BETTER.max(n_trials.div_ceil(4));
-        // A mechanism that lowered the criterion not at all is not tried again.
+        let accepted = delta < -(BIC_SUPPORT + BIC_SUPPORT_PER_TRIAL * n_trials as f64) && better >= MIN_TRIALS_BETTER.max(n_trials.div_ceil(4)).min(n_trials);
+        // A mechanism that lowered the criterion not at all in two steps is not tried again.
         for (k, m) in options.iter().enumerate() {
             if tb[k] >= from_bic {
-                dropped.push(*m);
+                if failed_once.contains(m) {
+                    dropped.push(*m);
+                } else {
+                    failed_once.push(*m);
+                }
             }
         }
         steps.push(Step {

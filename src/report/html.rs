@@ -474,11 +474,12 @@ pub fn summary(data: &ReportData) -> String {
             let path: Vec<String> = c.steps.iter().filter(|s| s.accepted).map(|s| format!("{} (BIC {:+.0})", esc(&s.best), s.delta_bic)).collect();
             let stop = c.steps.iter().find(|s| !s.accepted).map(|s| {
                 format!(
-                    "; the selection stopped at step {}: its best, <code>{}</code>, changed the BIC by {:+.1} (a mechanism is added only below {:+.0})",
+                    "; the selection stopped at step {}: its best, <code>{}</code>, changed the BIC by {:+.1}, lower in {} trials (a mechanism is added only below {:+.0} and in at least a quarter of the trials and three)",
                     s.step,
                     esc(&s.best),
                     s.delta_bic,
-                    -crate::compare::BIC_SUPPORT
+                    s.trials_better,
+                    -(crate::compare::BIC_SUPPORT + crate::compare::BIC_SUPPORT_PER_TRIAL * data.trials.len() as f64)
                 )
             });
             let why = if c.steps.is_empty() {
