@@ -33,7 +33,14 @@ fn python_module_pytest() {
         .output()
         .unwrap();
     assert!(out.status.success(), "pip install of the wheel failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    let lib = PathBuf::from(env!("CARGO_BIN_EXE_occufit")).parent().unwrap().join("liboccufit.so");
+    // The crate's cdylib: beside the binary after `cargo build`, in `deps/` where `cargo test`
+    // leaves it (a fresh clone's `make test` has only that one); the most recently built.
+    let bin_dir = PathBuf::from(env!("CARGO_BIN_EXE_occufit")).parent().unwrap().to_path_buf();
+    let lib = [bin_dir.join("liboccufit.so"), bin_dir.join("deps").join("liboccufit.so")]
+        .into_iter()
+        .filter(|p| p.is_file())
+        .max_by_key(|p| std::fs::metadata(p).and_then(|m| m.modified()).ok())
+        .expect("the crate's cdylib liboccufit.so (built by cargo test --release --all-targets)");
     let out = Command::new(&py)
         .args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/python"])
         .env("OCCUFIT_BIN", env!("CARGO_BIN_EXE_occufit"))
