@@ -778,7 +778,7 @@ fn common_criteria(entries: &mut [CandidateEntry], fits: &[&[TrialFit]]) {
             if own.len() != n_eff.len() {
                 continue;
             }
-            let ll: f64 = own.iter().zip(&n_eff).map(|(c, &ne)| -0.5 * ne * ((2.0 * std::f64::consts::PI * c.variance_deg2).ln() + 1.0)).sum();
+            let ll = crate::fit::identify::log_likelihood_with(&own, n_eff.iter().copied());
             let k = (e.trials[t].n_params + own.len()) as f64;
             e.trials[t].aic = 2.0 * k - 2.0 * ll;
             e.trials[t].bic = k * n_sum.max(1.0).ln() - 2.0 * ll;

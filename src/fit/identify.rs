@@ -244,6 +244,14 @@ pub struct ChannelInformation {
     pub n_effective: f64,
 }
 
+/// The Gaussian ln L of residual variances `own` (per channel) counted with the effective sample
+/// sizes `n_eff` of another fit's residuals, `sum_c -n_eff_c/2 (ln(2 pi sigma_c^2) + 1)`: the
+/// likelihood on which fits of one trial are compared (`occufit compare`'s criterion, the
+/// population pass).
+pub fn log_likelihood_with(own: &[ChannelInformation], n_eff: impl IntoIterator<Item = f64>) -> f64 {
+    own.iter().zip(n_eff).map(|(c, ne)| -0.5 * ne * ((2.0 * std::f64::consts::PI * c.variance_deg2).ln() + 1.0)).sum()
+}
+
 /// The information criteria of residuals `residuals_deg` (one list per channel, named by
 /// `names` where given) of a fit with `n_params` fitted parameters. Channels with fewer than two
 /// residuals are left out.

@@ -151,8 +151,7 @@ fn held_optimum<const N: usize>(problem: &TrialProblem<N>, pop: &Population, war
         if h.channels.len() != free.channels.len() {
             return None;
         }
-        let ll: f64 =
-            h.channels.iter().zip(&free.channels).map(|(h, f)| -0.5 * f.n_effective * ((2.0 * std::f64::consts::PI * h.variance_deg2).ln() + 1.0)).sum();
+        let ll = identify::log_likelihood_with(&h.channels, free.channels.iter().map(|f| f.n_effective));
         Some(h.k as f64 * free.n_effective.max(1.0).ln() - 2.0 * ll)
     };
     let c0 = problem.cost_of(&ev0);
