@@ -107,6 +107,31 @@ impl Pulse {
     }
 }
 
+/// The vehicle's acceleration in both directions, m/s^2, on one time base.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Loads {
+    /// `a_x(t)`, forward positive.
+    pub x: Pulse,
+    /// `a_y(t)`, to the occupant's left positive.
+    pub y: Pulse,
+}
+
+impl Loads {
+    /// Both components from one time base (validated like a pulse).
+    pub fn new(time_s: Vec<f64>, a_x_mps2: Vec<f64>, a_y_mps2: Vec<f64>) -> Result<Loads> {
+        Ok(Loads { x: Pulse::new(time_s.clone(), a_x_mps2)?, y: Pulse::new(time_s, a_y_mps2)? })
+    }
+    /// The onset of `combined.md`: `model.md`'s rule on `max(|a_x|, |a_y|)`.
+    pub fn detect_onset(&self) -> Option<f64> {
+        let m: Vec<f64> = self.x.a_h_mps2.iter().zip(&self.y.a_h_mps2).map(|(a, b)| a.abs().max(b.abs())).collect();
+        detect_onset(&self.x.time_s, &m)
+    }
+    /// The first sample time.
+    pub fn t_start(&self) -> f64 {
+        self.x.t_start()
+    }
+}
+
 /// Linear interpolation between `(t0, a)` and `(t1, b)` at `t` (`t0 != t1`; `t` outside
 /// `[t0, t1]` extrapolates): `a + (b - a) (t - t0) / (t1 - t0)`, the one formula behind every
 /// resampler of the crate (pulse, channels, corridors, ratings, ARCGen).

@@ -34,13 +34,17 @@ pub enum PlaneArg {
     Sagittal,
     /// Lateral plane: roll (lane change, lateral sled)
     Lateral,
+    /// Both at once: the 2.5D occupant (braking while steering)
+    Combined,
 }
 
-impl From<PlaneArg> for Plane {
-    fn from(p: PlaneArg) -> Plane {
-        match p {
-            PlaneArg::Sagittal => Plane::Sagittal,
-            PlaneArg::Lateral => Plane::Lateral,
+impl PlaneArg {
+    /// The plane of a planar model (`None` for `combined`).
+    pub fn planar(self) -> Option<Plane> {
+        match self {
+            PlaneArg::Sagittal => Some(Plane::Sagittal),
+            PlaneArg::Lateral => Some(Plane::Lateral),
+            PlaneArg::Combined => None,
         }
     }
 }
@@ -53,9 +57,7 @@ pub fn run(args: Args) -> Result<()> {
     if !args.default && !args.example {
         return Err(Error::Invalid("`occufit model` needs --default (print the built-in model) or --example (with every extension block)".into()));
     }
-    let plane: Plane = args.plane.into();
-    let mut m = if args.example { crate::modelfile::blocks::example_model(plane) } else { ModelFile::default_for(plane) };
-    if args.mass_kg.is_some() || args.height_m.is_some() {
+    let size = if args.mass_kg.is_some() || args.height_m.is_some() {
         let mass = args.mass_kg.unwrap_or(crate::modelfile::blocks::REFERENCE_MASS_KG);
         let height = args.height_m.unwrap_or(crate::modelfile::blocks::REFERENCE_HEIGHT_M);
         if !(mass.is_finite() && mass > 0.0) {
@@ -64,9 +66,27 @@ pub fn run(args: Args) -> Result<()> {
         if !(height.is_finite() && height > 0.0) {
             return Err(Error::Invalid(format!("--height-m {height}: expected a positive height in m")));
         }
-        m = crate::modelfile::blocks::scale_to_subject(&m, mass, height);
-    }
-    let mut s = serde_json::to_string_pretty(&m).map_err(|e| Error::Invalid(e.to_string()))?;
+        Some((mass, height))
+    } else {
+        None
+    };
+    let json = match args.plane.planar() {
+        Some(plane) => {
+            let mut m = if args.example { crate::modelfile::blocks::example_model(plane) } else { ModelFile::default_for(plane) };
+            if let Some((mass, height)) = size {
+                m = crate::modelfile::blocks::scale_to_subject(&m, mass, height);
+            }
+            serde_json::to_string_pretty(&m)
+        }
+        None => {
+            let mut m = if args.example { crate::modelfile::CombinedFile::example_model() } else { crate::modelfile::CombinedFile::default_model() };
+            if let Some((mass, height)) = size {
+                m = m.scale_to_subject(mass, height);
+            }
+            serde_json::to_string_pretty(&m)
+        }
+    };
+    let mut s = json.map_err(|e| Error::Invalid(e.to_string()))?;
     s.push('\n');
     super::emit(None, &s)
 }

@@ -25,10 +25,43 @@ pub struct Args {
 ///
 /// Errors: input errors of the model file or the pulse CSV, and I/O errors.
 pub fn run(args: Args) -> Result<()> {
-    let model = load_model(args.model.as_deref())?;
-    let pulse = crate::data::read_pulse(&args.pulse, model.plane)?;
-    let trace = simulate(&model, &pulse, &pulse.time_s, &SimOptions::default())?;
+    let model = match args.model.as_deref() {
+        Some(p) => crate::modelfile::AnyModel::load(p)?,
+        None => crate::modelfile::AnyModel::Planar(ModelFile::default_for(crate::signal::Plane::Sagittal)),
+    };
+    let trace = match &model {
+        crate::modelfile::AnyModel::Planar(model) => {
+            let pulse = crate::data::read_pulse(&args.pulse, model.plane)?;
+            simulate(model, &pulse, &pulse.time_s, &SimOptions::default())?
+        }
+        crate::modelfile::AnyModel::Combined(model) => {
+            let loads = read_loads(&args.pulse)?;
+            crate::sim::combined::simulate(model, &loads, &loads.x.time_s, &SimOptions::default())?
+        }
+    };
     super::emit(args.out.as_deref(), &trace.to_csv())
+}
+
+/// Both accelerations of a pulse CSV (`accel_x_g` and `accel_y_g`, or `_mps2`), for a combined
+/// model.
+///
+/// Errors: the pulse CSV's input errors (a missing column named).
+pub fn read_loads(path: &std::path::Path) -> Result<crate::signal::Loads> {
+    let x = crate::data::read_pulse(path, crate::signal::Plane::Sagittal);
+    let y = crate::data::read_pulse(path, crate::signal::Plane::Lateral);
+    match (x, y) {
+        (Ok(x), Ok(y)) => Ok(crate::signal::Loads { y: crate::signal::Pulse { time_s: y.time_s, a_h_mps2: y.a_h_mps2.iter().map(|a| -a).collect() }, x }),
+        (Err(e), Ok(_)) | (Ok(_), Err(e)) => Err(e),
+        (Err(crate::error::Error::Input(mut a)), Err(crate::error::Error::Input(b))) => {
+            for d in b {
+                if !a.iter().any(|x| x.to_string() == d.to_string()) {
+                    a.push(d);
+                }
+            }
+            Err(crate::error::Error::Input(a))
+        }
+        (Err(e), Err(_)) => Err(e),
+    }
 }
 
 /// The model file at `path`, or the built-in sagittal model (`--model` of simulate and fmu).

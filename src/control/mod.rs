@@ -7,6 +7,7 @@ use crate::modelfile::{Feedforward, Gains};
 use crate::signal::Pulse;
 use nalgebra::SVector;
 
+pub mod combined;
 pub mod muscles;
 
 /// The controller side of the plant/controller interface.

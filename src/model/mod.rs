@@ -6,6 +6,7 @@ use crate::modelfile::{InternalSegment, Segment};
 use nalgebra::{SMatrix, SVector};
 
 pub mod body;
+pub mod combined;
 
 /// Mass properties of a chain, with the configuration-independent coefficients of the equations
 /// of motion precomputed: `C_jk`, `G_j` and `J_j` of the spec.

@@ -11,6 +11,56 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub mod blocks;
+pub mod combined;
+pub use combined::CombinedFile;
+
+/// A JSON parse error of a model file as a located diagnostic naming the field; `expected` says
+/// what the file should have been.
+pub(crate) fn parse_error(e: serde_path_to_error::Error<serde_json::Error>, path: &Path, expected: &str) -> Error {
+    let field = e.path().to_string();
+    let inner = e.into_inner();
+    let mut d = Diagnostic::new(path, format!("{inner}; expected {expected}"));
+    if inner.line() > 0 {
+        d = d.at(inner.line(), inner.column());
+    }
+    if field != "." && !field.is_empty() {
+        d = d.field(field);
+    }
+    // serde's own message repeats "at line L column C": strip it, we print it in front.
+    let msg = d.message.clone();
+    if let Some(pos) = msg.find(" at line ") {
+        if let Some(semi) = msg[pos..].find(';') {
+            d.message = format!("{}{}", &msg[..pos], &msg[pos + semi..]);
+        }
+    }
+    Error::input(d)
+}
+
+/// A planar or a combined (2.5D) model file, as its `plane` says.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AnyModel {
+    /// `"plane": "sagittal"` or `"lateral"`.
+    Planar(ModelFile),
+    /// `"plane": "combined"`.
+    Combined(CombinedFile),
+}
+
+impl AnyModel {
+    /// Parse and validate a model file of either kind.
+    pub fn from_json_str(text: &str, path: &Path) -> Result<AnyModel> {
+        let combined = serde_json::from_str::<serde_json::Value>(text).ok().is_some_and(|v| v.get("plane").and_then(|p| p.as_str()) == Some("combined"));
+        if combined {
+            CombinedFile::from_json_str(text, path).map(AnyModel::Combined)
+        } else {
+            ModelFile::from_json_str(text, path).map(AnyModel::Planar)
+        }
+    }
+    /// Read, parse and validate a model file of either kind.
+    pub fn load(path: &Path) -> Result<AnyModel> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::from_json_str(&text, path)
+    }
+}
 
 /// The largest chain the simulator is compiled for.
 pub const MAX_SEGMENTS: usize = 8;
@@ -146,25 +196,7 @@ impl ModelFile {
     /// Parse and validate a model file's text; `path` names it in messages.
     pub fn from_json_str(text: &str, path: &Path) -> Result<ModelFile> {
         let de = &mut serde_json::Deserializer::from_str(text);
-        let m: ModelFile = serde_path_to_error::deserialize(de).map_err(|e| {
-            let field = e.path().to_string();
-            let inner = e.into_inner();
-            let mut d = Diagnostic::new(path, format!("{inner}; expected a model file as documented by `occufit model --default`"));
-            if inner.line() > 0 {
-                d = d.at(inner.line(), inner.column());
-            }
-            if field != "." && !field.is_empty() {
-                d = d.field(field);
-            }
-            // serde's own message repeats "at line L column C": strip it, we print it in front.
-            let msg = d.message.clone();
-            if let Some(pos) = msg.find(" at line ") {
-                if let Some(semi) = msg[pos..].find(';') {
-                    d.message = format!("{}{}", &msg[..pos], &msg[pos + semi..]);
-                }
-            }
-            Error::input(d)
-        })?;
+        let m: ModelFile = serde_path_to_error::deserialize(de).map_err(|e| parse_error(e, path, "a model file as documented by `occufit model --default`"))?;
         m.validate(path)?;
         Ok(m)
     }

@@ -23,6 +23,7 @@ use nalgebra::SVector;
 pub mod closed_form;
 pub use closed_form::transition;
 
+pub mod combined;
 pub mod ext;
 
 /// Integration settings.

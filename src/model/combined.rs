@@ -1,0 +1,569 @@
+//! The 2.5D plant (`../shared/spec/combined.md`): a chain of `n` segments, each with a pitch
+//! `theta_k` about the vehicle's y axis followed by a roll `psi_k` about the rotated x axis, in
+//! the generalised coordinates `q = (theta_1..theta_n, psi_1..psi_n)` (`Q = 2n`). Lagrange's
+//! equations `M(q) q'' + b(q, q') = Q_field(q, a) + Q_blocks + E` with the translational and
+//! rotational kinetic energy of the spec, written out analytically:
+//!
+//! - `u_k = (cos psi sin theta, -sin psi, cos psi cos theta)`, `U_th = du/dtheta`,
+//!   `U_ps = du/dpsi`; `c_k = sum_j a_kj u_j` (`a_kj = l_j` below, `s_k` at `k`), so with
+//!   `mu_ij = sum_k m_k a_ki a_kj` the translational mass matrix is `mu_ij U_qi . U_qj`;
+//! - the rotational part is `J_sag cos^2 psi + J_ax sin^2 psi` on `theta` and `J_lat` on `psi`;
+//! - `b_qi = sum_j mu_ij U_qi . A_j` with `A_j = u''_j` at `q'' = 0`, plus the rotational terms
+//!   `theta' psi' (J_ax - J_sag) sin 2psi` (theta rows) and `-theta'^2 (J_ax - J_sag) sin 2psi / 2`
+//!   (psi rows);
+//! - `Q_field_i = gamma_i (-a - g e_z) . U_qi` with `gamma_i = sum_k m_k a_ki`.
+//!
+//! The blocks: passive joints per plane, plane walls with a 3D direction and a belt with a 3D
+//! anchor, each as `F . dP/dq`; contacts and the belt switch as in the planar plant (`min(delta,
+//! k delta + c delta')`), the integrator keeping each in a fixed mode over a step.
+
+use crate::modelfile::blocks::retraction;
+use crate::modelfile::combined::{offsets, CombinedFile, Segment25};
+use crate::signal::Plane;
+use nalgebra::{SMatrix, SVector};
+
+/// Mass properties of a 2.5D chain with `n` segments (`Q = 2n` coordinates).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Chain25<const Q: usize> {
+    /// Segments.
+    pub n: usize,
+    /// `mu_ij = sum_k m_k a_ki a_kj` (n x n, row-major in a Q x Q matrix's top-left block).
+    pub mu: SMatrix<f64, Q, Q>,
+    /// `gamma_i = sum_k m_k a_ki`.
+    pub gamma: SVector<f64, Q>,
+    /// Sagittal inertias (first n entries).
+    pub j_sag: SVector<f64, Q>,
+    /// Lateral inertias.
+    pub j_lat: SVector<f64, Q>,
+    /// Axial inertias.
+    pub j_ax: SVector<f64, Q>,
+    /// Gravity, m/s^2.
+    pub gravity_mps2: f64,
+}
+
+/// Sines and cosines of the coordinates.
+#[derive(Debug, Clone, Copy)]
+pub struct Trig25<const Q: usize> {
+    /// `sin q_i`.
+    pub s: SVector<f64, Q>,
+    /// `cos q_i`.
+    pub c: SVector<f64, Q>,
+}
+
+impl<const Q: usize> Trig25<Q> {
+    /// Exact sines and cosines.
+    #[inline]
+    pub fn of(q: &SVector<f64, Q>) -> Self {
+        let mut s = SVector::<f64, Q>::zeros();
+        let mut c = SVector::<f64, Q>::zeros();
+        for i in 0..Q {
+            let (a, b) = q[i].sin_cos();
+            s[i] = a;
+            c[i] = b;
+        }
+        Trig25 { s, c }
+    }
+}
+
+#[inline]
+fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Per segment: `u`, `U_th`, `U_ps`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Axes {
+    /// The long axis.
+    pub u: [f64; 3],
+    /// `du/dtheta`.
+    pub ut: [f64; 3],
+    /// `du/dpsi`.
+    pub up: [f64; 3],
+}
+
+/// The axes of segment `k` from the sines and cosines.
+#[inline]
+pub fn axes<const Q: usize>(tr: &Trig25<Q>, n: usize, k: usize) -> Axes {
+    let (st, ct, sp, cp) = (tr.s[k], tr.c[k], tr.s[n + k], tr.c[n + k]);
+    Axes { u: [cp * st, -sp, cp * ct], ut: [cp * ct, 0.0, -cp * st], up: [-sp * st, -cp, -sp * ct] }
+}
+
+impl<const Q: usize> Chain25<Q> {
+    /// From the segments (plant or internal model), base first.
+    pub fn new(segs: &[Segment25], gravity_mps2: f64) -> Self {
+        let n = segs.len();
+        assert_eq!(2 * n, Q, "a combined chain of n segments has 2n coordinates");
+        let a = |k: usize, j: usize| -> f64 {
+            if j < k {
+                segs[j].length_m
+            } else if j == k {
+                segs[k].com_m
+            } else {
+                0.0
+            }
+        };
+        let mut mu = SMatrix::<f64, Q, Q>::zeros();
+        let mut gamma = SVector::<f64, Q>::zeros();
+        let (mut j_sag, mut j_lat, mut j_ax) = (SVector::<f64, Q>::zeros(), SVector::<f64, Q>::zeros(), SVector::<f64, Q>::zeros());
+        for i in 0..n {
+            let [s, l, x] = segs[i].inertias();
+            (j_sag[i], j_lat[i], j_ax[i]) = (s, l, x);
+            for k in 0..n {
+                gamma[i] += segs[k].mass_kg * a(k, i);
+                for j in 0..n {
+                    mu[(i, j)] += segs[k].mass_kg * a(k, i) * a(k, j);
+                }
+            }
+        }
+        Chain25 { n, mu, gamma, j_sag, j_lat, j_ax, gravity_mps2 }
+    }
+
+    /// The mass matrix `M(q)`.
+    #[inline]
+    pub fn mass_matrix(&self, tr: &Trig25<Q>, ax: &[Axes]) -> SMatrix<f64, Q, Q> {
+        let n = self.n;
+        let mut m = SMatrix::<f64, Q, Q>::zeros();
+        for i in 0..n {
+            let (sp, cp) = (tr.s[n + i], tr.c[n + i]);
+            m[(i, i)] = self.mu[(i, i)] * cp * cp + self.j_sag[i] * cp * cp + self.j_ax[i] * sp * sp;
+            m[(n + i, n + i)] = self.mu[(i, i)] + self.j_lat[i];
+            for j in 0..n {
+                let mij = self.mu[(i, j)];
+                if j != i {
+                    m[(i, j)] = mij * dot(&ax[i].ut, &ax[j].ut);
+                    m[(n + i, n + j)] = mij * dot(&ax[i].up, &ax[j].up);
+                    m[(i, n + j)] = mij * dot(&ax[i].ut, &ax[j].up);
+                    m[(n + j, i)] = m[(i, n + j)];
+                } else {
+                    m[(i, n + i)] = 0.0;
+                    m[(n + i, i)] = 0.0;
+                }
+            }
+        }
+        m
+    }
+
+    /// The velocity terms `b(q, q')`.
+    #[inline]
+    pub fn bias(&self, tr: &Trig25<Q>, ax: &[Axes], w: &SVector<f64, Q>) -> SVector<f64, Q> {
+        let n = self.n;
+        let mut acc = [[0.0f64; 3]; 8];
+        for j in 0..n {
+            let (st, ct, sp, cp) = (tr.s[j], tr.c[j], tr.s[n + j], tr.c[n + j]);
+            let (td, pd) = (w[j], w[n + j]);
+            let (t2, tp2, p2) = (td * td, 2.0 * td * pd, pd * pd);
+            // u_tt = (-cp st, 0, -cp ct), u_tp = (-sp ct, 0, sp st), u_pp = (-cp st, sp, -cp ct).
+            acc[j] = [-cp * st * (t2 + p2) - sp * ct * tp2, sp * p2, -cp * ct * (t2 + p2) + sp * st * tp2];
+        }
+        let mut b = SVector::<f64, Q>::zeros();
+        for i in 0..n {
+            let mut bi = [0.0; 3];
+            for j in 0..n {
+                let mij = self.mu[(i, j)];
+                for d in 0..3 {
+                    bi[d] += mij * acc[j][d];
+                }
+            }
+            let s2 = 2.0 * tr.s[n + i] * tr.c[n + i];
+            let dj = self.j_ax[i] - self.j_sag[i];
+            b[i] = dot(&ax[i].ut, &bi) + w[i] * w[n + i] * dj * s2;
+            b[n + i] = dot(&ax[i].up, &bi) - 0.5 * w[i] * w[i] * dj * s2;
+        }
+        b
+    }
+
+    /// The field's generalised force `Q_field(q, a)` for `a = (a_x, a_y, 0)` and gravity.
+    #[inline]
+    pub fn field(&self, ax: &[Axes], a_x: f64, a_y: f64) -> SVector<f64, Q> {
+        let n = self.n;
+        let f = [-a_x, -a_y, -self.gravity_mps2];
+        let mut q = SVector::<f64, Q>::zeros();
+        for i in 0..n {
+            q[i] = self.gamma[i] * dot(&f, &ax[i].ut);
+            q[n + i] = self.gamma[i] * dot(&f, &ax[i].up);
+        }
+        q
+    }
+
+    /// Kinetic energy.
+    pub fn kinetic(&self, q: &SVector<f64, Q>, w: &SVector<f64, Q>) -> f64 {
+        let tr = Trig25::of(q);
+        let ax: Vec<Axes> = (0..self.n).map(|k| axes(&tr, self.n, k)).collect();
+        0.5 * w.dot(&(self.mass_matrix(&tr, &ax) * w))
+    }
+
+    /// Kinetic plus gravitational energy (no vehicle acceleration), J.
+    pub fn energy(&self, q: &SVector<f64, Q>, w: &SVector<f64, Q>) -> f64 {
+        let tr = Trig25::of(q);
+        let pot: f64 = (0..self.n).map(|i| self.gamma[i] * self.gravity_mps2 * axes(&tr, self.n, i).u[2]).sum();
+        self.kinetic(q, w) + pot
+    }
+}
+
+/// A passive joint acting on coordinate row `row` (`theta` rows `0..n`, `psi` rows `n..2n`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spring25 {
+    /// The row of the segment above the joint.
+    pub row: usize,
+    /// Whether it is the base joint (no segment below).
+    pub base: bool,
+    /// Linear stiffness, N m/rad.
+    pub k: f64,
+    /// Cubic stiffness, N m/rad^3.
+    pub k3: f64,
+    /// Damping, N m s/rad.
+    pub c: f64,
+}
+
+/// A point fixed on a segment: `P = p_(s-1) + d u_s + ox R_s e_x + oy R_s e_y`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point25 {
+    /// Segment, 0-based.
+    pub seg: usize,
+    /// Along the axis, m.
+    pub d: f64,
+    /// Along the segment's x axis, m.
+    pub ox: f64,
+    /// Along its y axis, m.
+    pub oy: f64,
+}
+
+/// A plane wall.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Wall25 {
+    /// The contact point.
+    pub point: Point25,
+    /// Unit vector from the body into the wall.
+    pub nu: [f64; 3],
+    /// `nu . P0 + gap`.
+    pub reach_m: f64,
+    /// Stiffness, N/m.
+    pub k: f64,
+    /// Damping, N s/m.
+    pub c: f64,
+}
+
+/// The belt.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Belt3 {
+    /// The belt point.
+    pub point: Point25,
+    /// The anchor, m.
+    pub anchor: [f64; 3],
+    /// Stiffness, N/m.
+    pub k: f64,
+    /// Damping on `L'`, N s/m.
+    pub c: f64,
+    /// `L0 + slack`.
+    pub rest_m: f64,
+    /// Retraction table.
+    pub table: Vec<Vec<f64>>,
+}
+
+/// The 2.5D plant with its blocks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Body25<const Q: usize> {
+    /// The chain.
+    pub chain: Chain25<Q>,
+    /// Joint-to-joint lengths (first n entries), m.
+    pub lengths: SVector<f64, Q>,
+    /// Initial coordinates, rad.
+    pub q0: SVector<f64, Q>,
+    /// Passive joints.
+    pub springs: Vec<Spring25>,
+    /// Contacts (elements 0..walls.len()).
+    pub walls: Vec<Wall25>,
+    /// The belt (element walls.len()).
+    pub belt: Option<Belt3>,
+}
+
+/// Position, Jacobian (`dP/dq`, 3 x Q) and velocity of a body point.
+pub struct PointKin25<const Q: usize> {
+    /// Position.
+    pub p: [f64; 3],
+    /// Jacobian columns.
+    pub jac: [[f64; 3]; Q],
+    /// Velocity.
+    pub v: [f64; 3],
+}
+
+impl<const Q: usize> Body25<Q> {
+    /// The plant of a (validated) combined model file.
+    pub fn new(m: &CombinedFile) -> Self {
+        let n = m.segments.len();
+        let chain = Chain25::<Q>::new(&m.segments, m.gravity_mps2);
+        let lengths = SVector::<f64, Q>::from_fn(|k, _| if k < n { m.segments[k].length_m } else { 0.0 });
+        let q0 = SVector::<f64, Q>::from_fn(|i, _| if i < n { m.segments[i].initial_deg()[0] } else { m.segments[i - n].initial_deg()[1] }.to_radians());
+        let names = m.names();
+        let mut springs = Vec::new();
+        for p in m.passive.iter().flatten() {
+            let k = p.joint.resolve(&names).expect("validated");
+            let planes: &[Plane] = match p.plane {
+                Some(Plane::Sagittal) => &[Plane::Sagittal],
+                Some(Plane::Lateral) => &[Plane::Lateral],
+                None => &[Plane::Sagittal, Plane::Lateral],
+            };
+            for pl in planes {
+                let row = if *pl == Plane::Sagittal { k } else { n + k };
+                springs.push(Spring25 { row, base: k == 0, k: p.stiffness_nm_per_rad, k3: p.cubic_nm_per_rad3, c: p.damping_nms_per_rad });
+            }
+        }
+        let mut body = Body25 { chain, lengths, q0, springs, walls: Vec::new(), belt: None };
+        let tr0 = Trig25::of(&q0);
+        let zero = SVector::<f64, Q>::zeros();
+        body.walls = m
+            .contacts
+            .iter()
+            .flatten()
+            .map(|c| {
+                let [ox, oy] = offsets(c.offset_m, c.offset_x_m, c.offset_y_m);
+                let point = Point25 { seg: c.segment.resolve(&names).expect("validated"), d: c.at_m, ox, oy };
+                let t = c.toward.as_ref().expect("validated");
+                let norm = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+                let nu = [t[0] / norm, t[1] / norm, t[2] / norm];
+                let p0 = body.kin(&point, &tr0, &zero).p;
+                Wall25 { point, nu, reach_m: dot(&nu, &p0) + c.gap_m, k: c.stiffness_n_per_m, c: c.damping_ns_per_m }
+            })
+            .collect();
+        body.belt = m.belt.as_ref().map(|b| {
+            let [ox, oy] = offsets(b.offset_m, b.offset_x_m, b.offset_y_m);
+            let point = Point25 { seg: b.segment.resolve(&names).expect("validated"), d: b.at_m, ox, oy };
+            let p0 = body.kin(&point, &tr0, &zero).p;
+            let anchor = [b.anchor_m[0], b.anchor_m[1], b.anchor_m[2]];
+            let l0 = (0..3).map(|i| (p0[i] - anchor[i]).powi(2)).sum::<f64>().sqrt();
+            Belt3 { point, anchor, k: b.stiffness_n_per_m, c: b.damping_ns_per_m, rest_m: l0 + b.slack_m, table: b.retraction_m.clone() }
+        });
+        body
+    }
+
+    /// Segments.
+    pub fn n(&self) -> usize {
+        self.chain.n
+    }
+
+    /// Number of switching elements (contacts, then the belt).
+    pub fn elements(&self) -> usize {
+        self.walls.len() + usize::from(self.belt.is_some())
+    }
+
+    /// Kinematics of a body point.
+    #[inline]
+    pub fn kin(&self, pt: &Point25, tr: &Trig25<Q>, w: &SVector<f64, Q>) -> PointKin25<Q> {
+        let n = self.n();
+        let mut p = [0.0; 3];
+        let mut jac = [[0.0; 3]; Q];
+        for j in 0..pt.seg {
+            let a = axes(tr, n, j);
+            let l = self.lengths[j];
+            for d in 0..3 {
+                p[d] += l * a.u[d];
+                jac[j][d] = l * a.ut[d];
+                jac[n + j][d] = l * a.up[d];
+            }
+        }
+        let s = pt.seg;
+        let a = axes(tr, n, s);
+        let (st, ct, sp, cp) = (tr.s[s], tr.c[s], tr.s[n + s], tr.c[n + s]);
+        let ex = [ct, 0.0, -st];
+        let ey = [sp * st, cp, sp * ct];
+        let dex_dt = [-st, 0.0, -ct];
+        let dey_dt = [sp * ct, 0.0, -sp * st];
+        for d in 0..3 {
+            p[d] += pt.d * a.u[d] + pt.ox * ex[d] + pt.oy * ey[d];
+            jac[s][d] = pt.d * a.ut[d] + pt.ox * dex_dt[d] + pt.oy * dey_dt[d];
+            jac[n + s][d] = pt.d * a.up[d] + pt.oy * a.u[d];
+        }
+        let mut v = [0.0; 3];
+        for j in (0..=s).chain(n..=n + s) {
+            for d in 0..3 {
+                v[d] += jac[j][d] * w[j];
+            }
+        }
+        PointKin25 { p, jac, v }
+    }
+
+    /// Switching function of element `i`: positive while it transmits force.
+    #[inline]
+    pub fn switching(&self, i: usize, t: f64, tr: &Trig25<Q>, w: &SVector<f64, Q>) -> f64 {
+        if i < self.walls.len() {
+            let wl = &self.walls[i];
+            let kn = self.kin(&wl.point, tr, w);
+            let delta = dot(&wl.nu, &kn.p) - wl.reach_m;
+            let rate = dot(&wl.nu, &kn.v);
+            delta.min(wl.k * delta + wl.c * rate)
+        } else {
+            let b = self.belt.as_ref().expect("element index in range");
+            let (eps, ld, _, _, _) = self.belt_stretch(b, t, tr, w);
+            eps.min(b.k * eps + b.c * ld)
+        }
+    }
+
+    #[inline]
+    fn belt_stretch(&self, b: &Belt3, t: f64, tr: &Trig25<Q>, w: &SVector<f64, Q>) -> (f64, f64, PointKin25<Q>, [f64; 3], f64) {
+        let kn = self.kin(&b.point, tr, w);
+        let dx = [kn.p[0] - b.anchor[0], kn.p[1] - b.anchor[1], kn.p[2] - b.anchor[2]];
+        let l = dot(&dx, &dx).sqrt();
+        let ld = dot(&dx, &kn.v) / l;
+        (l - b.rest_m + retraction(&b.table, t), ld, kn, dx, l)
+    }
+
+    /// Belt tension, N (`max(0, k eps + c L')` while `eps > 0`, else 0).
+    pub fn belt_tension(&self, t: f64, q: &SVector<f64, Q>, w: &SVector<f64, Q>) -> f64 {
+        match &self.belt {
+            None => 0.0,
+            Some(b) => {
+                let (eps, ld, ..) = self.belt_stretch(b, t, &Trig25::of(q), w);
+                if eps > 0.0 {
+                    (b.k * eps + b.c * ld).max(0.0)
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+
+    /// Modes (bit `i`: element `i` on) of a state.
+    pub fn modes_of(&self, t: f64, q: &SVector<f64, Q>, w: &SVector<f64, Q>) -> u64 {
+        let tr = Trig25::of(q);
+        (0..self.elements()).filter(|&i| self.switching(i, t, &tr, w) > 0.0).fold(0u64, |m, i| m | (1 << i))
+    }
+
+    /// Generalised forces of the passive joints, and of the contacts and belt in `modes`.
+    #[inline]
+    pub fn generalised(&self, t: f64, tr: &Trig25<Q>, q: &SVector<f64, Q>, w: &SVector<f64, Q>, modes: u64) -> SVector<f64, Q> {
+        let mut g = SVector::<f64, Q>::zeros();
+        for sp in &self.springs {
+            let r = sp.row;
+            let (th, thd, th0) = if sp.base { (q[r], w[r], self.q0[r]) } else { (q[r] - q[r - 1], w[r] - w[r - 1], self.q0[r] - self.q0[r - 1]) };
+            let x = th - th0;
+            let tau = -sp.k * x - sp.k3 * x * x * x - sp.c * thd;
+            g[r] += tau;
+            if !sp.base {
+                g[r - 1] -= tau;
+            }
+        }
+        if modes == 0 {
+            return g;
+        }
+        let n = self.n();
+        for (i, wl) in self.walls.iter().enumerate() {
+            if modes & (1 << i) == 0 {
+                continue;
+            }
+            let kn = self.kin(&wl.point, tr, w);
+            let delta = dot(&wl.nu, &kn.p) - wl.reach_m;
+            let f = wl.k * delta + wl.c * dot(&wl.nu, &kn.v);
+            for j in (0..=wl.point.seg).chain(n..=n + wl.point.seg) {
+                g[j] -= f * dot(&wl.nu, &kn.jac[j]);
+            }
+        }
+        if let Some(b) = &self.belt {
+            if modes & (1 << self.walls.len()) != 0 {
+                let (eps, ld, kn, dx, l) = self.belt_stretch(b, t, tr, w);
+                let tension = b.k * eps + b.c * ld;
+                for j in (0..=b.point.seg).chain(n..=n + b.point.seg) {
+                    g[j] -= tension / l * dot(&dx, &kn.jac[j]);
+                }
+            }
+        }
+        g
+    }
+
+    /// `q''` for generalised torques `e` in `modes`, under `a = (a_x, a_y)`.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    pub fn acceleration(
+        &self,
+        t: f64,
+        tr: &Trig25<Q>,
+        q: &SVector<f64, Q>,
+        w: &SVector<f64, Q>,
+        a_x: f64,
+        a_y: f64,
+        e: &SVector<f64, Q>,
+        modes: u64,
+    ) -> SVector<f64, Q> {
+        let n = self.n();
+        let mut ax = [Axes::default(); 8];
+        for k in 0..n {
+            ax[k] = axes(tr, n, k);
+        }
+        let ax = &ax[..n];
+        let ch = &self.chain;
+        let m = ch.mass_matrix(tr, ax);
+        let mut rhs = ch.field(ax, a_x, a_y) - ch.bias(tr, ax, w) + e;
+        if !self.springs.is_empty() || modes != 0 {
+            rhs += self.generalised(t, tr, q, w, modes);
+        }
+        solve(m, rhs)
+    }
+
+    /// Energy without vehicle acceleration: kinetic, gravitational and spring, J.
+    pub fn energy(&self, q: &SVector<f64, Q>, w: &SVector<f64, Q>) -> f64 {
+        let mut e = self.chain.energy(q, w);
+        for sp in &self.springs {
+            let r = sp.row;
+            let x = if sp.base { q[r] - self.q0[r] } else { q[r] - q[r - 1] - (self.q0[r] - self.q0[r - 1]) };
+            e += 0.5 * sp.k * x * x + 0.25 * sp.k3 * x.powi(4);
+        }
+        e
+    }
+}
+
+/// Solve `m x = r` for a symmetric positive definite `m`: an in-place Cholesky factorisation
+/// (the mass matrix is SPD; Gaussian elimination where rounding makes a pivot non-positive).
+#[inline]
+pub fn solve<const Q: usize>(m: SMatrix<f64, Q, Q>, r: SVector<f64, Q>) -> SVector<f64, Q> {
+    let mut l = m;
+    for j in 0..Q {
+        let mut d = l[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * l[(j, k)];
+        }
+        if !(d > 0.0) {
+            return crate::model::solve_spd(m, r);
+        }
+        let d = d.sqrt();
+        l[(j, j)] = d;
+        let inv = 1.0 / d;
+        for i in (j + 1)..Q {
+            let mut s = l[(i, j)];
+            for k in 0..j {
+                s -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = s * inv;
+        }
+    }
+    let mut x = r;
+    for i in 0..Q {
+        let mut s = x[i];
+        for k in 0..i {
+            s -= l[(i, k)] * x[k];
+        }
+        x[i] = s / l[(i, i)];
+    }
+    for i in (0..Q).rev() {
+        let mut s = x[i];
+        for k in (i + 1)..Q {
+            s -= l[(k, i)] * x[k];
+        }
+        x[i] = s / l[(i, i)];
+    }
+    x
+}
+
+/// The measured angles of every segment from the coordinates: `pitch = atan2(u_x, u_z)`,
+/// `roll = atan2(-u_y, u_z)`, rad, in the order `[pitch_1, roll_1, pitch_2, roll_2, ...]`.
+#[inline]
+pub fn projected<const Q: usize>(q: &SVector<f64, Q>) -> SVector<f64, Q> {
+    let n = Q / 2;
+    let mut out = SVector::<f64, Q>::zeros();
+    for k in 0..n {
+        let (st, ct) = q[k].sin_cos();
+        let (sp, cp) = q[n + k].sin_cos();
+        let uz = cp * ct;
+        out[2 * k] = (cp * st).atan2(uz);
+        out[2 * k + 1] = sp.atan2(uz);
+    }
+    out
+}

@@ -1,0 +1,534 @@
+//! Integration of the 2.5D occupant (`../shared/spec/combined.md`): the plant
+//! ([`Body25`]) and the controller ([`Controller25`]) meet here, as in the planar extension
+//! integrator (`sim::ext`), whose scheme this follows:
+//! - classical RK4 on `(q, q', lag states)` with steps that end exactly on every knot where the
+//!   right-hand side is not smooth: the pulse's sample times, the output times, both perception
+//!   times, the kinks of a `delayed` feedforward, the retraction table's times and, with a neural
+//!   delay `d`, the pulse's sample times, `t_start`, both `tp` and every located switch `+ d`;
+//!   between knots equal steps of at most `min(max_step_s, d, 2 tau_min)`;
+//! - contacts and the belt keep a fixed mode over a step; a sign change of a switching function
+//!   is located on the step's continuous extension (Illinois, to [`LOCATE_TOL_S`]), the step is
+//!   redone up to it and the mode flips;
+//! - the delayed sensed state is the third-order continuous extension of the stored steps;
+//! - the fast path ([`CombinedPrepared::closed_form`]): with the `coupled` internal model equal
+//!   to the plant, `perceived` feedforward and no block, the closed loop after the later `tp` is
+//!   `q'' = v_high`, decoupled, and is evaluated in closed form at the output times.
+
+use crate::control::combined::{Controller25, Schedule25};
+use crate::error::{Error, Result};
+use crate::model::combined::{projected, Body25, Trig25};
+use crate::modelfile::combined::CombinedFile;
+use crate::modelfile::Gains;
+use crate::signal::Loads;
+use crate::sim::ext::{LAG_STEP_FACTOR, LOCATE_TOL_S};
+use crate::sim::{no_finite_motion, SimOptions, Trace};
+use nalgebra::SVector;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Y<const Q: usize> {
+    q: SVector<f64, Q>,
+    w: SVector<f64, Q>,
+    x1: SVector<f64, Q>,
+    x2: SVector<f64, Q>,
+}
+
+impl<const Q: usize> Y<Q> {
+    #[inline]
+    fn axpy(&self, k: &Y<Q>, h: f64) -> Y<Q> {
+        Y { q: self.q + k.q * h, w: self.w + k.w * h, x1: self.x1 + k.x1 * h, x2: self.x2 + k.x2 * h }
+    }
+    #[inline]
+    fn rk4(&self, k: &[Y<Q>; 4], h: f64) -> Y<Q> {
+        let c = h / 6.0;
+        let f = |a: &SVector<f64, Q>, b: &SVector<f64, Q>, cc: &SVector<f64, Q>, d: &SVector<f64, Q>| (a + (b + cc) * 2.0 + d) * c;
+        Y {
+            q: self.q + f(&k[0].q, &k[1].q, &k[2].q, &k[3].q),
+            w: self.w + f(&k[0].w, &k[1].w, &k[2].w, &k[3].w),
+            x1: self.x1 + f(&k[0].x1, &k[1].x1, &k[2].x1, &k[3].x1),
+            x2: self.x2 + f(&k[0].x2, &k[1].x2, &k[2].x2, &k[3].x2),
+        }
+    }
+}
+
+/// Weights of RK4's third-order continuous extension at `th` in [0, 1].
+#[inline]
+fn dense_weights(th: f64) -> [f64; 4] {
+    let t2 = th * th;
+    let t3 = t2 * th;
+    let mid = t2 - 2.0 * t3 / 3.0;
+    [th - 1.5 * t2 + 2.0 * t3 / 3.0, mid, mid, -0.5 * t2 + 2.0 * t3 / 3.0]
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Rec<const Q: usize> {
+    t: f64,
+    h: f64,
+    q: SVector<f64, Q>,
+    w: SVector<f64, Q>,
+    kq: [SVector<f64, Q>; 4],
+    kw: [SVector<f64, Q>; 4],
+}
+
+impl<const Q: usize> Rec<Q> {
+    fn of(t: f64, h: f64, y: &Y<Q>, k: &[Y<Q>; 4]) -> Self {
+        Rec { t, h, q: y.q, w: y.w, kq: [k[0].q, k[1].q, k[2].q, k[3].q], kw: [k[0].w, k[1].w, k[2].w, k[3].w] }
+    }
+    #[inline]
+    fn at(&self, th: f64) -> (SVector<f64, Q>, SVector<f64, Q>) {
+        let b = dense_weights(th);
+        let mut p = self.q;
+        let mut w = self.w;
+        for ((kq, kw), bi) in self.kq.iter().zip(&self.kw).zip(b) {
+            p += kq * (self.h * bi);
+            w += kw * (self.h * bi);
+        }
+        (p, w)
+    }
+}
+
+struct Rhs<'a, const Q: usize> {
+    body: &'a Body25<Q>,
+    ctl: &'a Controller25<Q>,
+    loads: &'a Loads,
+    q0: SVector<f64, Q>,
+    recs: Vec<Rec<Q>>,
+    cursor: usize,
+    inv_tau: [f64; 2],
+    cache_t: f64,
+    cache_u: SVector<f64, Q>,
+}
+
+impl<const Q: usize> Rhs<'_, Q> {
+    /// The sensed state at `ts` (the rest posture before the first step).
+    fn sensed(&mut self, ts: f64) -> (SVector<f64, Q>, SVector<f64, Q>) {
+        if self.recs.is_empty() || ts <= self.recs[0].t {
+            return (self.q0, SVector::zeros());
+        }
+        let r = &self.recs;
+        let mut c = self.cursor.min(r.len() - 1);
+        while c > 0 && r[c].t > ts {
+            c -= 1;
+        }
+        while c + 1 < r.len() && r[c + 1].t <= ts {
+            c += 1;
+        }
+        self.cursor = c;
+        let th = ((ts - r[c].t) / r[c].h).clamp(0.0, 1.0);
+        r[c].at(th)
+    }
+
+    #[inline]
+    fn command_at(&mut self, t: f64, a: [f64; 2], tr: &Trig25<Q>, y: &Y<Q>) -> SVector<f64, Q> {
+        let a_hat = self.ctl.perceived(t, a, self.loads);
+        if self.ctl.delay_s > 0.0 {
+            if t == self.cache_t {
+                return self.cache_u;
+            }
+            let (p, w) = self.sensed(t - self.ctl.delay_s);
+            let u = self.ctl.command(t, &Trig25::of(&p), &p, &w, a_hat);
+            self.cache_t = t;
+            self.cache_u = u;
+            u
+        } else {
+            self.ctl.command(t, tr, &y.q, &y.w, a_hat)
+        }
+    }
+
+    #[inline]
+    fn eval(&mut self, t: f64, a: [f64; 2], y: &Y<Q>, modes: u64) -> Y<Q> {
+        let tr = Trig25::of(&y.q);
+        let u = self.command_at(t, a, &tr, y);
+        let (e, dx1, dx2) = match self.ctl.n_lags {
+            0 => (u, SVector::zeros(), SVector::zeros()),
+            1 => (y.x1, (u - y.x1) * self.inv_tau[0], SVector::zeros()),
+            _ => (y.x2, (u - y.x1) * self.inv_tau[0], (y.x1 - y.x2) * self.inv_tau[1]),
+        };
+        let acc = self.body.acceleration(t, &tr, &y.q, &y.w, a[0], a[1], &e, modes);
+        Y { q: y.w, w: acc, x1: dx1, x2: dx2 }
+    }
+}
+
+/// The largest step: `min(max_step_s, d, 2 tau_min)`.
+fn step_bound<const Q: usize>(ctl: &Controller25<Q>, opts: &SimOptions) -> f64 {
+    let mut h = opts.max_step_s;
+    if ctl.delay_s > 0.0 {
+        h = h.min(ctl.delay_s);
+    }
+    for &tau in &ctl.lags[..ctl.n_lags] {
+        h = h.min(LAG_STEP_FACTOR * tau);
+    }
+    h
+}
+
+/// Every static knot of a run up to `t_end`, ascending, merged within 1e-12 s.
+fn knots<const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads, out_times: &[f64], t_end: f64) -> Vec<f64> {
+    let s = &ctl.schedule;
+    let t0 = loads.t_start();
+    let mut k: Vec<f64> = loads.x.time_s.clone();
+    k.extend_from_slice(out_times);
+    k.extend(s.tp_s);
+    if s.feedforward == crate::modelfile::Feedforward::Delayed {
+        for p in 0..2 {
+            k.extend(loads.x.time_s.iter().map(|t| t + s.reaction_time_s[p]).filter(|&t| t > s.tp_s[p]));
+        }
+    }
+    if let Some(b) = &body.belt {
+        k.extend(b.table.iter().map(|p| p[0]));
+    }
+    let d = ctl.delay_s;
+    if d > 0.0 {
+        let base: Vec<f64> = loads.x.time_s.iter().copied().chain([t0]).chain(s.tp_s).collect();
+        k.extend(base.iter().map(|t| t + d));
+    }
+    k.retain(|&t| t > t0 && t <= t_end + 1e-12);
+    k.sort_by(|a, b| a.total_cmp(b));
+    let mut out: Vec<f64> = Vec::with_capacity(k.len());
+    for t in k {
+        match out.last() {
+            Some(&l) if t - l <= 1e-12 => {
+                // Keep the exact switching times (tp) where two knots merge.
+                if s.tp_s.contains(&t) {
+                    *out.last_mut().expect("non-empty") = t;
+                }
+            }
+            _ => out.push(t),
+        }
+    }
+    out
+}
+
+/// What a run writes at each output time.
+pub struct Out25<'a, const Q: usize> {
+    /// Coordinates `q`, rad.
+    pub q: &'a mut [SVector<f64, Q>],
+    /// Rates, rad/s, when asked.
+    pub w: Option<&'a mut [SVector<f64, Q>]>,
+    /// Belt tension, N, when asked.
+    pub tension_n: Option<&'a mut [f64]>,
+}
+
+/// Integrate from rest at the first sample up to `t_stop` (the last output time when `None`):
+/// the coordinates (and rates, tension) at `out_times` up to it. Returns the final state and
+/// whether the run finished (it gives up, writing NaN, after `opts.max_switches` switches).
+fn integrate<const Q: usize>(
+    body: &Body25<Q>,
+    ctl: &Controller25<Q>,
+    loads: &Loads,
+    out_times: &[f64],
+    t_stop: Option<f64>,
+    opts: &SimOptions,
+    out: &mut Out25<'_, Q>,
+) -> (SVector<f64, Q>, SVector<f64, Q>, bool) {
+    let t_start = loads.t_start();
+    let t_end = t_stop.unwrap_or_else(|| out_times.last().copied().unwrap_or(t_start)).max(t_start);
+    let stat = knots(body, ctl, loads, out_times, t_end);
+    let d = ctl.delay_s;
+    let h_max = step_bound(ctl, opts);
+    let mut inv_tau = [0.0; 2];
+    for (inv, tau) in inv_tau.iter_mut().zip(&ctl.lags[..ctl.n_lags]) {
+        *inv = 1.0 / tau;
+    }
+    let mut rhs = Rhs { body, ctl, loads, q0: body.q0, recs: Vec::new(), cursor: 0, inv_tau, cache_t: f64::NAN, cache_u: SVector::zeros() };
+    let zero = SVector::<f64, Q>::zeros();
+    let a0 = [loads.x.at(t_start), loads.y.at(t_start)];
+    let u0 = ctl.command(t_start, &Trig25::of(&body.q0), &body.q0, &zero, ctl.perceived(t_start, a0, loads));
+    let mut y = Y { q: body.q0, w: zero, x1: u0, x2: u0 };
+    let mut modes = body.modes_of(t_start, &y.q, &y.w);
+    let mut t = t_start;
+    let mut oi = 0;
+    let mut switches = 0u32;
+    let mut dyn_knots: Vec<f64> = Vec::new();
+    let (mut cx, mut cy) = (0usize, 0usize);
+    let tps = ctl.schedule.tp_s;
+    let record = |b: f64, y: &Y<Q>, oi: &mut usize, out: &mut Out25<'_, Q>| {
+        while *oi < out_times.len() && out_times[*oi] <= b + 1e-12 {
+            out.q[*oi] = y.q;
+            if let Some(w) = out.w.as_deref_mut() {
+                w[*oi] = y.w;
+            }
+            if let Some(tt) = out.tension_n.as_deref_mut() {
+                tt[*oi] = body.belt_tension(out_times[*oi].max(t_start), &y.q, &y.w);
+            }
+            *oi += 1;
+        }
+    };
+    record(t_start, &y, &mut oi, out);
+    let mut ki = 0;
+    let mut finished = true;
+    'run: loop {
+        while ki < stat.len() && stat[ki] <= t + 1e-12 {
+            ki += 1;
+        }
+        while dyn_knots.first().is_some_and(|&x| x <= t + 1e-12) {
+            dyn_knots.remove(0);
+        }
+        let bs = stat.get(ki).copied().unwrap_or(f64::INFINITY).min(t_end.max(t));
+        let bd = dyn_knots.first().copied().unwrap_or(f64::INFINITY);
+        let b = if bd < bs - 1e-12 { bd } else { bs };
+        if b <= t || t >= t_end {
+            break;
+        }
+        let b_is_switch = tps.iter().any(|&tp| (b - tp).abs() <= 1e-12);
+        let (ax0, axs) = loads.x.segment_on(t, b, &mut cx);
+        let (ay0, ays) = loads.y.segment_on(t, b, &mut cy);
+        let t_int = t;
+        let a_at = |x: f64| [ax0 + axs * (x - t_int), ay0 + ays * (x - t_int)];
+        'interval: loop {
+            let dt = b - t;
+            let n = (dt / h_max - 1e-9).ceil().max(1.0) as usize;
+            let h = dt / n as f64;
+            for s in 0..n {
+                let ta = t;
+                let last = s + 1 == n;
+                let hh = if last { b - ta } else { h };
+                let tb_eval = if last && b_is_switch {
+                    b.next_down()
+                } else if last {
+                    b
+                } else {
+                    ta + hh
+                };
+                let (yn, k) = step(&mut rhs, &a_at, &y, ta, hh, tb_eval, modes);
+                let mut first: Option<(f64, usize)> = None;
+                let n_el = body.elements();
+                if n_el > 0 {
+                    let trn = Trig25::of(&yn.q);
+                    for i in 0..n_el {
+                        let on = modes & (1 << i) != 0;
+                        if (body.switching(i, ta + hh, &trn, &yn.w) > 0.0) != on {
+                            let th = locate(body, i, on, ta, hh, &y, &k);
+                            if first.is_none_or(|(f, _)| th < f) {
+                                first = Some((th, i));
+                            }
+                        }
+                    }
+                }
+                if let Some((th, i)) = first {
+                    switches += 1;
+                    if opts.max_switches.is_some_and(|m| switches > m) {
+                        y.q = SVector::repeat(f64::NAN);
+                        finished = false;
+                        break 'run;
+                    }
+                    let hs = th * hh;
+                    let te = ta + hs;
+                    let (ys, ks) = step(&mut rhs, &a_at, &y, ta, hs, te, modes);
+                    if d > 0.0 {
+                        rhs.recs.push(Rec::of(ta, hs, &y, &ks));
+                        let tk = te + d;
+                        let pos = dyn_knots.partition_point(|&x| x < tk);
+                        dyn_knots.insert(pos, tk);
+                    }
+                    y = ys;
+                    t = te;
+                    modes ^= 1 << i;
+                    continue 'interval;
+                }
+                if d > 0.0 {
+                    rhs.recs.push(Rec::of(ta, hh, &y, &k));
+                }
+                y = yn;
+                t = if last { b } else { ta + hh };
+            }
+            break;
+        }
+        if !y.q.iter().all(|v| v.is_finite()) {
+            finished = false;
+            break;
+        }
+        record(b, &y, &mut oi, out);
+    }
+    let stop = t_stop.is_some();
+    while oi < out_times.len() && !(stop && out_times[oi] > t_end + 1e-12) {
+        out.q[oi] = if finished { y.q } else { SVector::repeat(f64::NAN) };
+        oi += 1;
+    }
+    (y.q, y.w, finished)
+}
+
+#[inline]
+fn step<const Q: usize>(rhs: &mut Rhs<'_, Q>, a: &impl Fn(f64) -> [f64; 2], y: &Y<Q>, ta: f64, hh: f64, tb_eval: f64, modes: u64) -> (Y<Q>, [Y<Q>; 4]) {
+    let tm = ta + 0.5 * hh;
+    let k1 = rhs.eval(ta, a(ta), y, modes);
+    let k2 = rhs.eval(tm, a(tm), &y.axpy(&k1, 0.5 * hh), modes);
+    let k3 = rhs.eval(tm, a(tm), &y.axpy(&k2, 0.5 * hh), modes);
+    let k4 = rhs.eval(tb_eval, a(tb_eval), &y.axpy(&k3, hh), modes);
+    let k = [k1, k2, k3, k4];
+    (y.rk4(&k, hh), k)
+}
+
+fn locate<const Q: usize>(body: &Body25<Q>, i: usize, on: bool, ta: f64, hh: f64, y: &Y<Q>, k: &[Y<Q>; 4]) -> f64 {
+    let rec = Rec::of(ta, hh, y, k);
+    let g = |th: f64| {
+        let (p, w) = rec.at(th);
+        let s = body.switching(i, ta + th * hh, &Trig25::of(&p), &w);
+        if on {
+            s
+        } else {
+            -s
+        }
+    };
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    let (mut glo, mut ghi) = (g(lo), g(hi));
+    if glo <= 0.0 {
+        return 0.0;
+    }
+    let mut side = 0i32;
+    for _ in 0..100 {
+        if (hi - lo) * hh <= LOCATE_TOL_S {
+            break;
+        }
+        let mut x = (lo * ghi - hi * glo) / (ghi - glo);
+        if !(x > lo && x < hi) {
+            x = 0.5 * (lo + hi);
+        }
+        let gx = g(x);
+        if gx > 0.0 {
+            lo = x;
+            glo = gx;
+            if side == 1 {
+                ghi *= 0.5;
+            }
+            side = 1;
+        } else {
+            hi = x;
+            ghi = gx;
+            if side == -1 {
+                glo *= 0.5;
+            }
+            side = -1;
+        }
+    }
+    hi
+}
+
+/// A combined model file turned into its plant and controller of `Q = 2n` coordinates, ready
+/// to be run many times with other gains and reaction times.
+#[derive(Debug, Clone)]
+pub struct CombinedPrepared<const Q: usize> {
+    /// The plant.
+    pub body: Body25<Q>,
+    /// The controller (its schedule is replaced by each run's).
+    pub ctl: Controller25<Q>,
+    /// Whether the closed form after perception holds ([`CombinedFile::closed_form_after_perception`]).
+    pub closed_form_capable: bool,
+}
+
+impl<const Q: usize> CombinedPrepared<Q> {
+    /// Prepare a (validated) combined model; inert blocks are left out.
+    pub fn new(model: &CombinedFile) -> Self {
+        let m = model.without_inert_blocks();
+        let c = &m.controller;
+        let sch = Schedule25::<Q>::new(&c.gains.sagittal, &c.gains.lateral, c.onset_s.unwrap_or(0.0), c.reaction_time_s.per_plane(), c.feedforward);
+        CombinedPrepared { body: Body25::new(&m), ctl: Controller25::new(&m, sch), closed_form_capable: m.closed_form_after_perception() }
+    }
+
+    /// Whether runs with `opts` take the closed form after perception.
+    pub fn closed_form(&self, opts: &SimOptions) -> bool {
+        opts.allow_fast_path && self.closed_form_capable
+    }
+
+    /// The schedule of gains per plane (one set per segment each), `onset_s` and `Tr` per plane.
+    pub fn schedule(&self, sag: &[Gains], lat: &[Gains], onset_s: f64, tr: [f64; 2]) -> Schedule25<Q> {
+        Schedule25::new(sag, lat, onset_s, tr, self.ctl.schedule.feedforward)
+    }
+
+    /// Coordinates `q` (rad) at `out_times` (ascending) for schedule `sch`, into `q_out`; the
+    /// belt tension (N) too when asked.
+    pub fn run(&self, sch: &Schedule25<Q>, loads: &Loads, out_times: &[f64], opts: &SimOptions, q_out: &mut [SVector<f64, Q>], tension_n: Option<&mut [f64]>) {
+        let ctl = Controller25 { schedule: *sch, ..self.ctl.clone() };
+        if self.closed_form(opts) && tension_n.is_none() {
+            let tp = sch.tp_late();
+            let mut out = Out25 { q: q_out, w: None, tension_n: None };
+            let (qp, wp, ok) = integrate(&self.body, &ctl, loads, out_times, Some(tp), opts, &mut out);
+            let first = out_times.partition_point(|&t| t < tp - 1e-12);
+            if !ok {
+                q_out[first..].fill(SVector::repeat(f64::NAN));
+                return;
+            }
+            let times = &out_times[first..];
+            if times.is_empty() {
+                return;
+            }
+            let tau0 = times[0] - tp;
+            for i in 0..Q {
+                let (e0, de0) = (qp[i] - self.body.q0[i], wp[i]);
+                let q0 = self.body.q0[i];
+                crate::sim::closed_form::sweep(sch.kp_high[i], sch.kd_high[i], e0, de0, tau0, times, None, |j, e| q_out[first + j][i] = q0 + e);
+            }
+        } else {
+            let mut out = Out25 { q: q_out, w: None, tension_n };
+            integrate(&self.body, &ctl, loads, out_times, None, opts, &mut out);
+        }
+    }
+
+    /// The measured angle changes, deg, `[channel][time]` with the channels of
+    /// [`CombinedFile::angle_columns`] (per segment pitch then roll), from the coordinates.
+    pub fn relative_deg(&self, q: &[SVector<f64, Q>]) -> Vec<Vec<f64>> {
+        let p0 = projected(&self.body.q0);
+        let proj: Vec<SVector<f64, Q>> = q.iter().map(projected).collect();
+        (0..Q).map(|c| proj.iter().map(|p| (p[c] - p0[c]).to_degrees()).collect()).collect()
+    }
+}
+
+/// The onset a combined model uses on `loads`: `controller.onset_s`, else detected.
+pub fn onset_for(model: &CombinedFile, loads: &Loads) -> Result<f64> {
+    match model.controller.onset_s {
+        Some(t) => Ok(t),
+        None => loads.detect_onset().ok_or_else(|| {
+            Error::Invalid(
+                "no maneuver onset in the pulse: max(|a_x|, |a_y|) never stays at or above 0.05 g for 20 ms; give controller.onset_s in the model file".into(),
+            )
+        }),
+    }
+}
+
+/// Run `$body` with a const `$q` = 2 x the runtime segment count `$n` (1 ..= 4).
+#[macro_export]
+macro_rules! with_combined_size {
+    ($n:expr, $q:ident => $body:expr) => {
+        match $n {
+            1 => {
+                const $q: usize = 2;
+                $body
+            }
+            2 => {
+                const $q: usize = 4;
+                $body
+            }
+            3 => {
+                const $q: usize = 6;
+                $body
+            }
+            4 => {
+                const $q: usize = 8;
+                $body
+            }
+            other => panic!("combined chain of {other} segments outside 1..=4 (validated earlier)"),
+        }
+    };
+}
+
+/// Simulate a (validated) combined model: per segment `<name>_pitch_deg`, `<name>_roll_deg`
+/// (the projected angle changes) at `out_times`, and the belt force with a belt.
+pub fn simulate(model: &CombinedFile, loads: &Loads, out_times: &[f64], opts: &SimOptions) -> Result<Trace> {
+    if out_times.windows(2).any(|w| w[1] < w[0]) {
+        return Err(Error::Invalid("output times must be ascending".into()));
+    }
+    let onset = onset_for(model, loads)?;
+    let n = model.segments.len();
+    let (angles_deg, belt_force_kn) = with_combined_size!(n, Q => {
+        let prep = CombinedPrepared::<Q>::new(model);
+        let c = &model.controller;
+        let sch = prep.schedule(&c.gains.sagittal, &c.gains.lateral, onset, c.reaction_time_s.per_plane());
+        let mut q = vec![SVector::<f64, Q>::zeros(); out_times.len()];
+        let mut tension = vec![0.0; out_times.len()];
+        let belt = model.belt.is_some();
+        prep.run(&sch, loads, out_times, opts, &mut q, belt.then_some(&mut tension[..]));
+        (prep.relative_deg(&q), belt.then(|| tension.iter().map(|t| t / 1000.0).collect::<Vec<f64>>()))
+    });
+    if let Some(i) = (0..out_times.len()).find(|&i| angles_deg.iter().any(|a| !a[i].is_finite())) {
+        return Err(no_finite_motion(out_times[i], opts));
+    }
+    Ok(Trace { time_s: out_times.to_vec(), columns: model.angle_columns(), angles_deg, belt_force_kn })
+}
