@@ -24,6 +24,10 @@ pub struct Args {
     /// Warm starts: a folder of earlier fits (e.g. of a simpler structure) whose file of each trial starts the search
     #[arg(long, value_name = "DIR")]
     pub warm_from: Option<PathBuf>,
+    /// A combined (braking and steering) dataset: fit the two planes apart with planar models
+    /// (the default fits each trial as one problem with the 2.5D model)
+    #[arg(long)]
+    pub planes_apart: bool,
     /// The search
     #[command(flatten)]
     pub search: SearchFlags,
@@ -39,14 +43,46 @@ pub struct Args {
 /// writing their files.
 pub fn run(args: Args) -> Result<()> {
     let ds = crate::data::load_dataset(&args.dataset)?;
-    let opts = run_options(&args)?;
-    let out_dir = opts.out_dir.clone();
+    let user = args.model.as_deref().map(crate::modelfile::AnyModel::load).transpose()?;
+    let combined = match &user {
+        Some(crate::modelfile::AnyModel::Combined(c)) => Some(c.clone()),
+        Some(crate::modelfile::AnyModel::Planar(_)) => None,
+        None => (ds.maneuver == crate::data::Maneuver::Combined && !args.planes_apart).then(crate::modelfile::CombinedFile::default_model),
+    };
+    if let Some(template) = combined {
+        if ds.maneuver != crate::data::Maneuver::Combined {
+            return Err(crate::error::Error::Invalid(format!(
+                "--model {}: a combined (2.5D) template needs a combined dataset; {} is {}",
+                args.model.as_deref().map(|p| p.display().to_string()).unwrap_or_default(),
+                args.dataset.display(),
+                ds.maneuver.as_str()
+            )));
+        }
+        let opts = run_options_with(&args, None)?;
+        let start = std::time::Instant::now();
+        let fits = crate::fit::combined::fit_dataset(&ds, &opts, &template, &super::progress::Stderr::new(args.run.quiet))?;
+        let records: Vec<_> = fits.iter().map(|f| (&f.record, f.reused)).collect();
+        print_summary(&records, start, &opts.out_dir);
+        return Ok(());
+    }
+    let template = match user {
+        Some(crate::modelfile::AnyModel::Planar(m)) => Some(m),
+        _ => None,
+    };
+    let opts = run_options_with(&args, template)?;
     let start = std::time::Instant::now();
     let fits = fit_dataset(&ds, &opts, &super::progress::Stderr::new(args.run.quiet))?;
-    let fitted = fits.iter().filter(|f| !f.reused).count();
-    let identified: usize = fits.iter().map(|f| f.record.parameters.iter().filter(|p| p.identified).count()).sum();
-    let total: usize = fits.iter().map(|f| f.record.parameters.len()).sum();
-    let mut costs: Vec<f64> = fits.iter().map(|f| f.record.cost).collect();
+    let records: Vec<_> = fits.iter().map(|f| (&f.record, f.reused)).collect();
+    print_summary(&records, start, &opts.out_dir);
+    Ok(())
+}
+
+/// The one summary line of a fit run on standard error.
+fn print_summary<P>(fits: &[(&crate::fit::FitRecord<P>, bool)], start: std::time::Instant, out_dir: &std::path::Path) {
+    let fitted = fits.iter().filter(|f| !f.1).count();
+    let identified: usize = fits.iter().map(|f| f.0.parameters.iter().filter(|p| p.identified).count()).sum();
+    let total: usize = fits.iter().map(|f| f.0.parameters.len()).sum();
+    let mut costs: Vec<f64> = fits.iter().map(|f| f.0.cost).collect();
     costs.sort_by(|a, b| a.total_cmp(b));
     let median = costs.get(costs.len() / 2).copied().unwrap_or(f64::NAN);
     eprintln!(
@@ -60,7 +96,6 @@ pub fn run(args: Args) -> Result<()> {
         total,
         out_dir.display()
     );
-    Ok(())
 }
 
 /// The library's options of a fit run with these arguments: the template (`--model`) and the

@@ -6,6 +6,7 @@
 //! (W = 1.0 s for braking and sled_frontal, 2.0 s otherwise, or `--window-s`), missing samples
 //! left out, the peak over the same window; channel weights `w_c` default to 1.
 
+pub mod combined;
 pub mod free;
 pub mod identify;
 pub mod layout;
@@ -209,13 +210,14 @@ pub struct ChannelFit {
     pub time_to_peak_error_s: f64,
 }
 
-/// The `fit` block of a fitted model file.
+/// The `fit` block of a fitted model file; `P` is what was fitted: a [`Plane`] (pitch:
+/// sagittal, roll: lateral), or both at once (`combined`, [`crate::modelfile::combined::CombinedTag`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct FitRecord {
+pub struct FitRecord<P = Plane> {
     /// Trial id.
     pub trial_id: String,
-    /// Plane of the fit (pitch: sagittal, roll: lateral).
-    pub plane: Plane,
+    /// Plane of the fit (`sagittal`, `lateral`; `combined` for a 2.5D fit of both at once).
+    pub plane: P,
     /// Name of the dataset folder.
     pub dataset: String,
     /// Cost at the optimum (see [`COST_DEFINITION`]; 0 is a perfect fit).
@@ -454,6 +456,35 @@ pub fn build_problem<const N: usize>(job: &Job, settings: &FitSettings) -> Resul
     Ok(problem)
 }
 
+/// Goodness of fit per channel of `problem` at the evaluation `ev` (peaks and times from
+/// `onset_s`).
+fn channel_fits<const N: usize>(problem: &TrialProblem<N>, ev: &problem::Evaluation, onset_s: f64) -> Vec<ChannelFit> {
+    let t_rel: Vec<f64> = problem.out_times.iter().map(|t| t - onset_s).collect();
+    problem
+        .targets
+        .iter()
+        .zip(&ev.residuals_deg)
+        .zip(&ev.simulated_deg)
+        .map(|((tg, r), sim)| {
+            let rmse = if r.is_empty() { 0.0 } else { (r.iter().map(|e| e * e).sum::<f64>() / r.len() as f64).sqrt() };
+            let (pm, tm) = extreme(&t_rel, tg.index.iter().zip(&tg.value_deg).map(|(&i, &v)| (i, v)));
+            let (ps, ts) = extreme(&t_rel, sim.iter().copied().enumerate());
+            ChannelFit {
+                name: tg.name.clone(),
+                weight: tg.weight,
+                n_samples: r.len(),
+                rmse_deg: rmse,
+                peak_measured_deg: pm,
+                time_to_peak_measured_s: tm,
+                peak_simulated_deg: ps,
+                time_to_peak_simulated_s: ts,
+                peak_error_deg: ps - pm,
+                time_to_peak_error_s: ts - tm,
+            }
+        })
+        .collect()
+}
+
 fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &str) -> Result<TrialFit> {
     let start = Instant::now();
     let problem = build_problem::<N>(job, settings)?;
@@ -484,30 +515,7 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
         }
     }
     let cost = problem.cost_of(&ev);
-    let t_rel: Vec<f64> = problem.out_times.iter().map(|t| t - job.onset_s).collect();
-    let channels = problem
-        .targets
-        .iter()
-        .zip(&ev.residuals_deg)
-        .zip(&ev.simulated_deg)
-        .map(|((tg, r), sim)| {
-            let rmse = if r.is_empty() { 0.0 } else { (r.iter().map(|e| e * e).sum::<f64>() / r.len() as f64).sqrt() };
-            let (pm, tm) = extreme(&t_rel, tg.index.iter().zip(&tg.value_deg).map(|(&i, &v)| (i, v)));
-            let (ps, ts) = extreme(&t_rel, sim.iter().copied().enumerate());
-            ChannelFit {
-                name: tg.name.clone(),
-                weight: tg.weight,
-                n_samples: r.len(),
-                rmse_deg: rmse,
-                peak_measured_deg: pm,
-                time_to_peak_measured_s: tm,
-                peak_simulated_deg: ps,
-                time_to_peak_simulated_s: ts,
-                peak_error_deg: ps - pm,
-                time_to_peak_error_s: ts - tm,
-            }
-        })
-        .collect();
+    let channels = channel_fits(&problem, &ev, job.onset_s);
     let mut model = match &problem.template_json {
         Some(json) => free::with_values(json, problem.space.layout.free(), &problem.space.layout.free_values(&values))
             .map_err(|e| Error::Invalid(format!("{}: the fitted free parameters make no valid model: {e}", job.trial.id)))?,
@@ -687,8 +695,10 @@ impl Shard {
     }
 }
 
-/// The jobs of a dataset: one per selected trial and plane.
-pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions) -> Result<Vec<Job<'a>>> {
+/// The trials `opts` selects (`--trials`, in dataset order), of its shard.
+///
+/// Errors: `--trials` naming trials that are not in the dataset.
+pub fn selected_trials<'a>(ds: &'a Dataset, opts: &RunOptions) -> Result<Vec<&'a Trial>> {
     if let Some(sel) = &opts.trials {
         let unknown: Vec<&String> = sel.iter().filter(|id| !ds.trials.iter().any(|t| &t.id == *id)).collect();
         if !unknown.is_empty() {
@@ -700,12 +710,7 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions) -> Result<Vec<Job<'a>>> {
             )));
         }
     }
-    let planes = ds.maneuver.planes();
-    let window = opts.settings.window_s.unwrap_or(ds.maneuver.default_window_s());
-    if !(window.is_finite() && window > 0.0) {
-        return Err(Error::Invalid(format!("--window-s {window}; expected a positive number of seconds")));
-    }
-    let mut v = Vec::new();
+    let mut out = Vec::new();
     let mut position = 0usize;
     for trial in &ds.trials {
         if let Some(sel) = &opts.trials {
@@ -719,6 +724,20 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions) -> Result<Vec<Job<'a>>> {
                 continue;
             }
         }
+        out.push(trial);
+    }
+    Ok(out)
+}
+
+/// The jobs of a dataset: one per selected trial and plane.
+pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions) -> Result<Vec<Job<'a>>> {
+    let planes = ds.maneuver.planes();
+    let window = opts.settings.window_s.unwrap_or(ds.maneuver.default_window_s());
+    if !(window.is_finite() && window > 0.0) {
+        return Err(Error::Invalid(format!("--window-s {window}; expected a positive number of seconds")));
+    }
+    let mut v = Vec::new();
+    for trial in selected_trials(ds, opts)? {
         let bytes = std::fs::read(&trial.file).map_err(|e| Error::io(&trial.file, e))?;
         for &plane in planes {
             let mut template = template_for(opts.template.as_ref(), plane);
@@ -853,15 +872,20 @@ pub fn fit_dataset(ds: &Dataset, opts: &RunOptions, obs: &dyn Observer) -> Resul
 
 /// `summary.csv`: one row per trial and plane with every parameter and metric.
 pub fn summary_csv(fits: &[TrialFit]) -> String {
+    summary_rows(fits.iter().map(|f| (&f.record, f.record.plane.as_str())))
+}
+
+/// The rows of `summary.csv` for records with their plane's name.
+pub fn summary_rows<'a, P: 'a>(records: impl Iterator<Item = (&'a FitRecord<P>, &'static str)> + Clone) -> String {
     let mut s = String::new();
-    let Some(first) = fits.first() else { return "trial_id,plane,cost\n".into() };
+    let Some((first, _)) = records.clone().next() else { return "trial_id,plane,cost\n".into() };
     let mut header = vec!["trial_id".to_string(), "plane".into(), "cost".into(), "onset_s".into(), "onset_source".into(), "window_s".into()];
-    for p in &first.record.parameters {
+    for p in &first.parameters {
         for suffix in ["", "_lower_95", "_upper_95", "_at_bound", "_identified"] {
             header.push(format!("{}{suffix}", p.name));
         }
     }
-    for c in &first.record.channels {
+    for c in &first.channels {
         for suffix in ["rmse_deg", "peak_error_deg", "time_to_peak_error_s"] {
             header.push(format!("{}.{suffix}", c.name));
         }
@@ -869,11 +893,10 @@ pub fn summary_csv(fits: &[TrialFit]) -> String {
     header.extend(["n_simulations".into(), "wall_time_s".into(), "hash".into()]);
     s.push_str(&header.join(","));
     s.push('\n');
-    for f in fits {
-        let r = &f.record;
+    for (r, plane) in records {
         let mut row = vec![
             r.trial_id.clone(),
-            r.plane.as_str().into(),
+            plane.into(),
             format!("{:.6}", r.cost),
             format!("{:.4}", r.onset_s),
             r.onset_source.clone(),

@@ -173,6 +173,42 @@ pub struct TrialProblem<const N: usize> {
     /// `free::typed_number_mut` reaches: free parameters are then set on it directly (the same
     /// model as through `template_json`, without the JSON round trip).
     pub template_model: Option<crate::modelfile::ModelFile>,
+    /// For a combined (2.5D) trial fitted as one problem: the 2.5D model and both accelerations
+    /// (`N` is then the number of coordinates, `2n`, and `prepared` only a stand-in that is never
+    /// run). The targets are the angle channels in the order of
+    /// `CombinedFile::angle_columns`, then the belt force.
+    pub combined: Option<Box<CombinedEngine<N>>>,
+}
+
+/// The 2.5D model of a combined trial's problem (see [`TrialProblem::combined`]).
+#[derive(Debug, Clone)]
+pub struct CombinedEngine<const Q: usize> {
+    /// The plant and controller.
+    pub prep: crate::sim::combined::CombinedPrepared<Q>,
+    /// Both accelerations of the trial.
+    pub loads: crate::signal::Loads,
+    /// The layout index of the lateral plane's own `Tr` (`controller.reaction_time_s.lateral`),
+    /// when the planes have one each; else `reaction_time_s` is both planes'.
+    pub lateral_tr_index: Option<usize>,
+}
+
+impl<const Q: usize> CombinedEngine<Q> {
+    /// The simulated channels at `values` (angles in deg, then the belt force in kN when
+    /// `belt`).
+    fn simulate(&self, layout: &super::layout::ParamLayout, values: &[f64], onset_s: f64, out_times: &[f64], opts: &SimOptions, belt: bool) -> Vec<Vec<f64>> {
+        let (gains, tr) = layout.unpack(values);
+        let n = Q / 2;
+        let tr_lat = self.lateral_tr_index.map_or(tr, |i| values[i]);
+        let sch = self.prep.schedule(&gains[..n], &gains[n..], onset_s, [tr, tr_lat]);
+        let mut q = vec![SVector::<f64, Q>::zeros(); out_times.len()];
+        let mut tension = vec![0.0; if belt { out_times.len() } else { 0 }];
+        self.prep.run(&sch, &self.loads, out_times, opts, &mut q, belt.then_some(&mut tension[..]));
+        let mut ch = self.prep.relative_deg(&q);
+        if belt {
+            ch.push(tension.iter().map(|t| t / 1000.0).collect());
+        }
+        ch
+    }
 }
 
 /// One point of the profile's inner grid.
@@ -318,12 +354,18 @@ impl<const N: usize> TrialProblem<N> {
             grid_fine,
             template_json: None,
             template_model: None,
+            combined: None,
         }
     }
 
     /// Simulate at physical parameter values.
     pub fn evaluate_values(&self, values: &[f64]) -> Evaluation {
         self.evaluations.fetch_add(1, Ordering::Relaxed);
+        if let Some(c) = &self.combined {
+            let sim = c.simulate(&self.space.layout, values, self.onset_s, &self.out_times, &self.opts, self.targets.len() > N);
+            let residuals = self.targets.iter().zip(&sim).map(|(tg, s)| tg.index.iter().zip(&tg.value_deg).map(|(&i, &y)| s[i] - y).collect()).collect();
+            return Evaluation { residuals_deg: residuals, simulated_deg: sim };
+        }
         let (gains, tr) = self.space.layout.unpack(values);
         let rebuilt;
         let free = self.space.layout.free();
@@ -487,6 +529,16 @@ impl<const N: usize> TrialProblem<N> {
         let mut p = TrialProblem::new(self.prepared.clone(), pulse, self.onset_s, out_times, targets, self.space.clone(), self.opts);
         p.template_json = self.template_json.clone();
         p.template_model = self.template_model.clone();
+        if let Some(c) = &self.combined {
+            let l = &c.loads;
+            let loads = crate::signal::Loads::new(
+                keep.iter().map(|&i| l.x.time_s[i]).collect(),
+                keep.iter().map(|&i| l.x.a_h_mps2[i]).collect(),
+                keep.iter().map(|&i| l.y.a_h_mps2[i]).collect(),
+            )
+            .ok()?;
+            p.combined = Some(Box::new(CombinedEngine { loads, ..(**c).clone() }));
+        }
         Some(p)
     }
 }
@@ -600,7 +652,7 @@ impl<const N: usize> TrialProblem<N> {
     /// Whether the profile (closed-form high-gain phase) applies: perfect internal model and
     /// `perceived` feedforward.
     pub fn has_profile(&self) -> bool {
-        self.prepared.closed_form(&self.opts) && !self.space.layout.has_free()
+        self.combined.is_none() && self.prepared.closed_form(&self.opts) && !self.space.layout.has_free()
     }
 
     /// Dimension of the outer problem of the profile: two low gains per segment and Tr.
