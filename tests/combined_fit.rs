@@ -1,0 +1,68 @@
+//! A combined trial fitted as one problem (`combined.md`, "Fitting a combined trial"): on the
+//! matched series of `tests/fixtures/combined_matched/` (the 2.5D surrogate itself, made by the
+//! independent reference, 0.2 deg noise) every trial is one fit of 17 parameters over the four
+//! angle channels, `Tr` is recovered within 5 ms and the identified gains within 10 % (medians),
+//! and the numbers do not depend on the thread count.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn fixture() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/combined_matched")
+}
+
+fn fit(out: &Path, threads: &str) {
+    let o = Command::new(env!("CARGO_BIN_EXE_occufit")).arg("fit").arg(fixture()).arg("--out").arg(out).args(["--threads", threads, "--quiet"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+#[test]
+fn matched_combined_series_recovers_tr_and_gains_as_one_problem_per_trial() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("t1"), dir.path().join("t2"));
+    fit(&a, "1");
+    fit(&b, "2");
+    let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fixture().join("truth.json")).unwrap()).unwrap();
+    let trials = truth["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), 8);
+    let (mut tr_err, mut gain_err) = (Vec::new(), Vec::new());
+    for t in trials {
+        let id = t["id"].as_str().unwrap();
+        let text = std::fs::read_to_string(a.join(format!("{id}.json"))).unwrap();
+        assert_eq!(text, std::fs::read_to_string(b.join(format!("{id}.json"))).unwrap().replace(&wall(&b, id), &wall(&a, id)), "{id}: threads changed the fit");
+        let f: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(f["plane"], "combined");
+        assert_eq!(f["fit"]["plane"], "combined", "{id}: one problem over both planes");
+        let params = f["fit"]["parameters"].as_array().unwrap();
+        assert_eq!(params.len(), 17, "{id}: 16 gains and Tr");
+        let chans: Vec<&str> = f["fit"]["channels"].as_array().unwrap().iter().map(|c| c["name"].as_str().unwrap()).collect();
+        assert_eq!(chans, ["torso_pitch_deg", "torso_roll_deg", "head_pitch_deg", "head_roll_deg"]);
+        tr_err.push((f["controller"]["reaction_time_s"].as_f64().unwrap() - t["reaction_time_s"].as_f64().unwrap()).abs());
+        for p in params.iter().filter(|p| p["identified"] == true && p["name"] != "reaction_time_s") {
+            let name = p["name"].as_str().unwrap();
+            let parts: Vec<&str> = name.split('.').collect();
+            let k = if parts[0] == "torso" { 0 } else { 1 };
+            let want = t["gains"][parts[1]][k][parts[2]].as_f64().unwrap();
+            gain_err.push((p["value"].as_f64().unwrap() / want - 1.0).abs());
+        }
+    }
+    let (mt, mg) = (median(tr_err), median(gain_err.clone()));
+    eprintln!("Tr median error {:.2} ms; identified gains ({}) median error {:.1} %", mt * 1e3, gain_err.len(), mg * 100.0);
+    assert!(mt < 0.005, "Tr median error {mt} s");
+    assert!(gain_err.len() >= 30, "only {} gains identified", gain_err.len());
+    assert!(mg < 0.10, "identified gains' median error {mg}");
+    let summary = std::fs::read_to_string(a.join("summary.csv")).unwrap();
+    assert_eq!(summary.lines().count(), 9);
+    assert!(summary.lines().nth(1).unwrap().starts_with("V01,combined,"));
+}
+
+/// The wall time of a fit file (the one field that differs between runs).
+fn wall(dir: &Path, id: &str) -> String {
+    let f: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{id}.json"))).unwrap()).unwrap();
+    format!("\"wall_time_s\": {}", f["fit"]["wall_time_s"])
+}
