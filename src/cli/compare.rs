@@ -81,6 +81,42 @@ pub fn run(args: Args) -> Result<()> {
     let opts = options(&args)?;
     let out_dir = opts.out_dir.clone();
     let start = std::time::Instant::now();
+    if ds.maneuver == crate::data::Maneuver::Combined {
+        if args.models.is_some() {
+            return Err(crate::error::Error::Invalid(
+                "--models: a combined series is compared over its own three structures (planes-apart, planar, coupled); --models takes planar templates".into(),
+            ));
+        }
+        let mut settings = crate::fit::settings::fit_settings(&opts.fit, None)?;
+        settings.scale_by_subject = opts.scale_by_subject;
+        let run = crate::fit::RunOptions {
+            out_dir: out_dir.clone(),
+            template: None,
+            template_path: None,
+            settings,
+            threads: opts.threads,
+            trials: None,
+            force: opts.force,
+            shard: opts.shard,
+            merge: opts.merge,
+        };
+        let c = crate::compare::combined::run(&ds, &run, &super::progress::Stderr::new(args.run.quiet))?;
+        eprintln!("{:<14} {:>4} {:>12} {:>10} {:>6} {:>12}", "structure", "k", "BIC", "dBIC", "best", "median cost");
+        for k in &c.candidates {
+            eprintln!(
+                "{:<14} {:>4} {:>12.1} {:>10.1} {:>6} {:>12.4}{}",
+                k.name,
+                k.n_parameters,
+                k.bic,
+                k.delta_bic,
+                k.trials_best,
+                k.median_cost,
+                if k.name == c.chosen { "   <- chosen" } else { "" }
+            );
+        }
+        eprintln!("chosen: {}; in {:.1} s; results in {}", c.chosen, start.elapsed().as_secs_f64(), out_dir.join("compare.json").display());
+        return Ok(());
+    }
     match run_compare(&ds, &opts, &super::progress::Stderr::new(args.run.quiet))? {
         Outcome::Done(f) => {
             eprint!("{}", table_text(&f));

@@ -14,6 +14,7 @@
 //! trials, the fit of each predicts the subject's other trials (the prediction cost, on their
 //! own pulse and onset, nothing refitted).
 
+pub mod combined;
 pub mod mechanisms;
 
 use crate::data::{preprocess, Dataset};
