@@ -66,7 +66,6 @@ criterion_group! {
     targets = benches
 }
 
-
 /// The 2.5D occupant (`combined.md`) over 2.5 s of a combined pulse (0.6 g braking with
 /// 0.85 g lateral) at 100 Hz: the base coupled model on the closed form after perception, the
 /// `planar` controller, and every block (`occufit model --example --plane combined`).
@@ -75,12 +74,18 @@ fn combined_benches(c: &mut Criterion) {
     use occufit::sim::combined::CombinedPrepared;
     let t: Vec<f64> = (0..=250).map(|i| -0.2 + i as f64 * 0.01).collect();
     let ramp = |x: f64| if x <= 0.0 { 0.0 } else { (x / 0.25).min(1.0) };
-    let loads = occufit::signal::Loads::new(t.clone(), t.iter().map(|&x| -0.6 * 9.80665 * ramp(x)).collect(), t.iter().map(|&x| 0.85 * 9.80665 * ramp(x)).collect()).unwrap();
+    let loads =
+        occufit::signal::Loads::new(t.clone(), t.iter().map(|&x| -0.6 * 9.80665 * ramp(x)).collect(), t.iter().map(|&x| 0.85 * 9.80665 * ramp(x)).collect())
+            .unwrap();
     let base = CombinedFile::default_model();
     let mut planar = base.clone();
     planar.controller.internal_model = InternalModel::Planar;
     let every = CombinedFile::example_model();
-    for (label, m) in [("simulate/combined coupled (closed form after perception)", &base), ("simulate/combined planar controller", &planar), ("simulate/combined every block", &every)] {
+    for (label, m) in [
+        ("simulate/combined coupled (closed form after perception)", &base),
+        ("simulate/combined planar controller", &planar),
+        ("simulate/combined every block", &every),
+    ] {
         let prep = CombinedPrepared::<4>::new(m);
         let g = &m.controller.gains;
         let sch = prep.schedule(&g.sagittal, &g.lateral, 0.0, m.controller.reaction_time_s.per_plane());

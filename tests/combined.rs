@@ -196,7 +196,8 @@ fn bad_combined_blocks_exit_2_naming_the_field() {
     let dir = tempfile::tempdir().unwrap();
     let good: serde_json::Value = serde_json::to_value(CombinedFile::example_model()).unwrap();
     let pulse = fixtures().join("base_coupled/pulse.csv");
-    let cases: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>)> = vec![
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let cases: Vec<(&str, Edit)> = vec![
         ("contacts[0].toward", Box::new(|v| v["contacts"][0]["toward"] = serde_json::json!([0.0, 0.0, 0.0]))),
         ("contacts[1].toward_deg", Box::new(|v| v["contacts"][1]["toward_deg"] = serde_json::json!(90.0))),
         ("belt.anchor_m", Box::new(|v| v["belt"]["anchor_m"] = serde_json::json!([-0.2, 0.55]))),
@@ -251,6 +252,11 @@ fn the_default_and_example_combined_models_round_trip_and_run() {
 #[test]
 fn combined_fixtures_are_reproduced_by_the_reference() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let out = Command::new(common::pyenv::python()).arg(root.join("tools/combined_ref/make_cases.py")).arg("--verify").current_dir(&root).output().expect("running make_cases.py --verify");
+    let out = Command::new(common::pyenv::python())
+        .arg(root.join("tools/combined_ref/make_cases.py"))
+        .arg("--verify")
+        .current_dir(&root)
+        .output()
+        .expect("running make_cases.py --verify");
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
 }

@@ -12,7 +12,8 @@ fn fixture() -> PathBuf {
 }
 
 fn fit(out: &Path, threads: &str) {
-    let o = Command::new(env!("CARGO_BIN_EXE_occufit")).arg("fit").arg(fixture()).arg("--out").arg(out).args(["--threads", threads, "--quiet"]).output().unwrap();
+    let o =
+        Command::new(env!("CARGO_BIN_EXE_occufit")).arg("fit").arg(fixture()).arg("--out").arg(out).args(["--threads", threads, "--quiet"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 

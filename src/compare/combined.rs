@@ -169,7 +169,10 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
                 delta_bic: totals[c] - lowest,
                 trials_best: best[c],
                 median_cost: median(per.values().map(|t| t.cost).collect()),
-                median_rmse_deg: chans.iter().map(|n| (n.clone(), median(per.values().filter_map(|t| t.channels.get(n)).map(|x| x.0.sqrt()).collect()))).collect(),
+                median_rmse_deg: chans
+                    .iter()
+                    .map(|n| (n.clone(), median(per.values().filter_map(|t| t.channels.get(n)).map(|x| x.0.sqrt()).collect())))
+                    .collect(),
                 at_bound_fraction: per.values().map(|t| t.at_bound).sum::<usize>() as f64 / params.max(1) as f64,
                 fits_dir: CANDIDATES[c].into(),
             }

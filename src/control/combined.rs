@@ -8,6 +8,9 @@
 //! planes. Like the planar controller it meets the plant at sensed angles, rates and time in,
 //! generalised torques out.
 
+// The numeric kernels follow the spec's sums over segment indices.
+#![allow(clippy::needless_range_loop)]
+
 use crate::model::combined::{axes, Axes, Chain25, Trig25};
 use crate::modelfile::combined::{CombinedFile, InternalModel};
 use crate::modelfile::{Feedforward, Gains};

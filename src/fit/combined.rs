@@ -145,9 +145,9 @@ pub fn build_problem<const Q: usize>(job: &CombinedJob, settings: &FitSettings) 
     for seg in &job.template.segments {
         for plane in [Plane::Sagittal, Plane::Lateral] {
             let col = plane.angle_column(&seg.name);
-            let ch = trial
-                .angle(&seg.name, plane)
-                .ok_or_else(|| Error::input(Diagnostic::new(&trial.file, format!("no column `{col}`; the combined template's segment `{}` needs it", seg.name))))?;
+            let ch = trial.angle(&seg.name, plane).ok_or_else(|| {
+                Error::input(Diagnostic::new(&trial.file, format!("no column `{col}`; the combined template's segment `{}` needs it", seg.name)))
+            })?;
             let (index, value) = collect(&|i| ch.values_deg[i]);
             let peak = value.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             let weight = settings.channel_weights.as_ref().and_then(|w| w.get(k).copied()).unwrap_or(1.0);
@@ -187,7 +187,8 @@ fn fit_job_q<const Q: usize>(job: &CombinedJob, settings: &FitSettings, dataset_
     let problem = build_problem::<Q>(job, settings)?;
     let names: Vec<String> = problem.space.layout.names().to_vec();
     let seed = fnv1a(&[&settings.seed.to_le_bytes(), job.trial.id.as_bytes(), b"combined"]);
-    let (opt, stand_in) = optimize::optimize_dense(&problem, &settings.optimizer, seed, &[]).map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
+    let (opt, stand_in) =
+        optimize::optimize_dense(&problem, &settings.optimizer, seed, &[]).map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
     let values = problem.space.values(&opt.unit);
     let ev = problem.evaluate_values(&values);
     let unit: Vec<f64> = values.iter().enumerate().map(|(i, &v)| problem.space.unit(i, v).clamp(0.0, 1.0)).collect();
@@ -213,7 +214,11 @@ fn fit_job_q<const Q: usize>(job: &CombinedJob, settings: &FitSettings, dataset_
         channels,
         parameters: ident.parameters,
         correlation: ident.correlation,
-        information: Some(identify::information_criteria(&ev.residuals_deg, &problem.targets.iter().map(|t| t.name.clone()).collect::<Vec<_>>(), problem.space.dim())),
+        information: Some(identify::information_criteria(
+            &ev.residuals_deg,
+            &problem.targets.iter().map(|t| t.name.clone()).collect::<Vec<_>>(),
+            problem.space.dim(),
+        )),
         interval_method: identify::INTERVAL_METHOD.into(),
         identified_rule: identify::IDENTIFIED_RULE.into(),
         n_simulations: problem.evaluations() + stand_in.map_or(0, |s| s.simulations),
@@ -256,7 +261,8 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions, template: &CombinedFile) -> 
         if opts.settings.scale_by_subject {
             let (Some(mass_kg), Some(height_cm)) = (trial.subject.mass_kg, trial.subject.height_cm) else {
                 return Err(Error::input(
-                    Diagnostic::new(ds.dir.join("dataset.json"), format!("trial {}: --scale-by-subject needs subject.mass_kg and subject.height_cm", trial.id)).field("subject"),
+                    Diagnostic::new(ds.dir.join("dataset.json"), format!("trial {}: --scale-by-subject needs subject.mass_kg and subject.height_cm", trial.id))
+                        .field("subject"),
                 ));
             };
             t = t.scale_to_subject(mass_kg, height_cm / 100.0);
@@ -266,7 +272,10 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions, template: &CombinedFile) -> 
             None => {
                 let loads = loads_of(trial)?;
                 let t0 = loads.detect_onset().ok_or_else(|| {
-                    Error::input(Diagnostic::new(&trial.file, "no maneuver onset: max(|a_x|, |a_y|) never stays at or above 0.05 g for 20 ms; give onset_s in dataset.json"))
+                    Error::input(Diagnostic::new(
+                        &trial.file,
+                        "no maneuver onset: max(|a_x|, |a_y|) never stays at or above 0.05 g for 20 ms; give onset_s in dataset.json",
+                    ))
                 })?;
                 (t0, OnsetSource::Detected)
             }
@@ -295,8 +304,10 @@ pub fn read_fits(ds: &Dataset, dir: &std::path::Path) -> Result<Vec<CombinedFit>
         let f = dir.join(format!("{}.json", t.id));
         let Ok(text) = std::fs::read_to_string(&f) else { continue };
         let model = CombinedFile::from_json_str(&text, &f)?;
-        let rec = model.fit.clone().ok_or_else(|| Error::input(Diagnostic::new(&f, "no fit block; expected a combined fit file of occufit fit").field("fit")))?;
-        let record: FitRecord<CombinedTag> = serde_json::from_value(rec).map_err(|e| Error::input(Diagnostic::new(&f, format!("{e}; expected the fit block of a combined fit")).field("fit")))?;
+        let rec =
+            model.fit.clone().ok_or_else(|| Error::input(Diagnostic::new(&f, "no fit block; expected a combined fit file of occufit fit").field("fit")))?;
+        let record: FitRecord<CombinedTag> = serde_json::from_value(rec)
+            .map_err(|e| Error::input(Diagnostic::new(&f, format!("{e}; expected the fit block of a combined fit")).field("fit")))?;
         out.push(CombinedFit { model, record, reused: true, file: f });
     }
     Ok(out)
@@ -349,7 +360,9 @@ pub fn fit_dataset(ds: &Dataset, opts: &RunOptions, template: &CombinedFile, obs
             .collect()
     };
     let results = match opts.threads {
-        Some(n) => rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build().map_err(|e| Error::Invalid(format!("cannot start {n} threads: {e}")))?.install(run),
+        Some(n) => {
+            rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build().map_err(|e| Error::Invalid(format!("cannot start {n} threads: {e}")))?.install(run)
+        }
         None => run(),
     };
     obs.finish();

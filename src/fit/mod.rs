@@ -894,14 +894,8 @@ pub fn summary_rows<'a, P: 'a>(records: impl Iterator<Item = (&'a FitRecord<P>, 
     s.push_str(&header.join(","));
     s.push('\n');
     for (r, plane) in records {
-        let mut row = vec![
-            r.trial_id.clone(),
-            plane.into(),
-            format!("{:.6}", r.cost),
-            format!("{:.4}", r.onset_s),
-            r.onset_source.clone(),
-            format!("{}", r.window_s),
-        ];
+        let mut row =
+            vec![r.trial_id.clone(), plane.into(), format!("{:.6}", r.cost), format!("{:.4}", r.onset_s), r.onset_source.clone(), format!("{}", r.window_s)];
         for p in &r.parameters {
             row.extend([
                 format!("{:.6}", p.value),

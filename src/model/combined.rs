@@ -17,6 +17,9 @@
 //! anchor, each as `F . dP/dq`; contacts and the belt switch as in the planar plant (`min(delta,
 //! k delta + c delta')`), the integrator keeping each in a fixed mode over a step.
 
+// The numeric kernels follow the spec's sums over segment indices.
+#![allow(clippy::needless_range_loop)]
+
 use crate::modelfile::blocks::retraction;
 use crate::modelfile::combined::{offsets, CombinedFile, Segment25};
 use crate::signal::Plane;
@@ -520,7 +523,7 @@ pub fn solve<const Q: usize>(m: SMatrix<f64, Q, Q>, r: SVector<f64, Q>) -> SVect
         for k in 0..j {
             d -= l[(j, k)] * l[(j, k)];
         }
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             return crate::model::solve_spd(m, r);
         }
         let d = d.sqrt();

@@ -802,7 +802,7 @@ impl CombinedFile {
                 err("subject.height_m".into(), format!("{} m; expected a positive height", s.height_m));
             }
         }
-        drop(err);
+
         // A belt of positive length (only once the segments themselves are sound).
         if errs.is_empty() {
             if let Some(b) = &self.belt {
