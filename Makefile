@@ -57,6 +57,7 @@ test:
 lint:
 	$(CARGO) fmt --check
 	$(CARGO) clippy --release --all-targets -- -D warnings
+	$(CARGO) clippy --release --features python --lib -- -D warnings
 	python3 tools/modcycles.py src
 
 bench:

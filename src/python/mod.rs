@@ -327,6 +327,7 @@ fn fit(
         out: path_opt(out)?,
         trials: trials_arg(trials)?,
         warm_from: path_opt(warm_from)?,
+        planes_apart: true,
         search: search_flags(seed, window_s, particles, iterations, (polish_starts, polish_iterations), scale_by_subject),
         run: run_flags(threads, force),
     };
