@@ -101,18 +101,26 @@ pub fn run(args: Args) -> Result<()> {
             merge: opts.merge,
         };
         let c = crate::compare::combined::run(&ds, &run, &super::progress::Stderr::new(args.run.quiet))?;
-        eprintln!("{:<14} {:>4} {:>12} {:>10} {:>6} {:>12}", "structure", "k", "BIC", "dBIC", "best", "median cost");
+        eprintln!(
+            "{:<28} {:>4} {:>12} {:>10} {:>6} {:>12}  share of rated channels with ISO/TS 18571 >= 0.8",
+            "structure", "k", "BIC", "dBIC", "best", "median cost"
+        );
         for k in &c.candidates {
+            let shares: Vec<String> = k.rated_0_8.iter().map(|(ch, (s, n))| format!("{ch} {:.0} % of {n}", 100.0 * s)).collect();
             eprintln!(
-                "{:<14} {:>4} {:>12.1} {:>10.1} {:>6} {:>12.4}{}",
+                "{:<28} {:>4} {:>12.1} {:>10.1} {:>6} {:>12.4}  {}{}",
                 k.name,
                 k.n_parameters,
                 k.bic,
                 k.delta_bic,
                 k.trials_best,
                 k.median_cost,
+                shares.join("; "),
                 if k.name == c.chosen { "   <- chosen" } else { "" }
             );
+        }
+        for (name, d, better, taken) in &c.steps {
+            eprintln!("step {name}: BIC {d:+.1} against its parent, lower in {better} trials: {}", if *taken { "added" } else { "not taken" });
         }
         eprintln!("chosen: {}; in {:.1} s; results in {}", c.chosen, start.elapsed().as_secs_f64(), out_dir.join("compare.json").display());
         return Ok(());

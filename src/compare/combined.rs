@@ -11,14 +11,26 @@
 //! same effective sample sizes (those of the `coupled` fit), `k` = fitted parameters plus one
 //! variance per channel; the structure with the lowest total over the trials is chosen, and the
 //! number of trials whose own BIC it lowers is reported beside it.
+//!
+//! When a 2.5D structure wins, the forward selection goes on from it in the 2.5D form of the
+//! planar selection's controller mechanisms: an activation lag, a second lag, a neural delay
+//! and the head's reference weight, each added at its no-effect value with the parent's fits as
+//! warm starts (so a child never fits worse than its parent), by the planar rule: the best
+//! child is taken when its total BIC is lower by more than 10 + 2 per trial and it lowers the
+//! BIC of at least a quarter of the trials (and three). Every structure on the path is rated
+//! (ISO/TS 18571 of the four angle channels, channels that move at least 3 deg).
 
 use crate::data::Dataset;
 use crate::error::{Error, Result};
 use crate::fit::combined::fit_dataset as fit_combined;
-use crate::fit::identify::{log_likelihood_with, InformationCriteria};
+use crate::fit::free::FreeParam;
+use crate::fit::identify::{log_likelihood_with, ChannelInformation, InformationCriteria};
+use crate::fit::problem::{Evaluation, Target};
 use crate::fit::{fit_dataset, RunOptions};
 use crate::modelfile::combined::{CombinedFile, InternalModel};
-use crate::observe::Observer;
+use crate::observe::{Observer, Prefixed};
+use crate::rating::rate;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -28,23 +40,28 @@ pub const CANDIDATES: [&str; 3] = ["planes-apart", "planar", "coupled"];
 /// One candidate's totals.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CombinedCandidate {
-    /// `planes-apart`, `planar` or `coupled`.
+    /// `planes-apart`, `planar`, `coupled`, or a 2.5D structure with mechanisms
+    /// (`coupled+lag+delay`).
     pub name: String,
     /// Fitted parameters per trial.
     pub n_parameters: usize,
     /// Total BIC over the trials (angle channels, common effective samples).
     pub bic: f64,
-    /// BIC minus the lowest total.
+    /// BIC minus the lowest total of the three base structures.
     pub delta_bic: f64,
-    /// Trials in which this candidate has the lowest BIC.
+    /// Trials in which this candidate has the lowest BIC of the three base structures (for a
+    /// step: in which it lowers its parent's).
     pub trials_best: usize,
     /// Median cost (the sum over the four channels of RMSE / max(peak, 1 deg)).
     pub median_cost: f64,
     /// Median RMSE per channel, deg.
     pub median_rmse_deg: BTreeMap<String, f64>,
+    /// Per channel: the share of the trials whose channel moves at least 3 deg that rate at
+    /// least 0.8 (ISO/TS 18571), and how many such trials there are.
+    pub rated_0_8: BTreeMap<String, (f64, usize)>,
     /// Fraction of the parameters at a search bound.
     pub at_bound_fraction: f64,
-    /// Its fits.
+    /// Its fits (a folder under the comparison's).
     pub fits_dir: String,
 }
 
@@ -55,21 +72,32 @@ pub struct CombinedComparison {
     pub dataset: String,
     /// The criterion in words.
     pub criterion: String,
-    /// The candidates.
+    /// The candidates: the three base structures, then each step's.
     pub candidates: Vec<CombinedCandidate>,
+    /// The steps of the forward selection from the best 2.5D structure: (candidate, total BIC
+    /// change against its parent, trials it lowers, taken).
+    pub steps: Vec<(String, f64, usize, bool)>,
     /// The chosen structure.
     pub chosen: String,
-    /// Per trial: the candidates' BIC, in [`CANDIDATES`] order.
+    /// Per trial: the base candidates' BIC, in [`CANDIDATES`] order.
     pub trials: BTreeMap<String, Vec<f64>>,
 }
 
-/// Per-trial information of a candidate: channel name -> (variance, n_eff), the parameter
-/// count, the cost and the at-bound count.
+/// One fitted structure: per trial its channels' (variance, n_eff), parameter count, cost,
+/// at-bound count and the ratings of its channels.
+struct Fitted {
+    name: String,
+    per: BTreeMap<String, TrialInfo>,
+}
+
+/// Per-trial information of a candidate.
 struct TrialInfo {
     channels: BTreeMap<String, (f64, f64)>,
     k: usize,
     cost: f64,
     at_bound: usize,
+    /// Channel -> (ISO/TS 18571 overall, peak |measured| deg).
+    ratings: BTreeMap<String, (f64, f64)>,
 }
 
 fn add_info(t: &mut TrialInfo, info: &Option<InformationCriteria>, params: usize, cost: f64, at_bound: usize) {
@@ -87,110 +115,249 @@ fn add_info(t: &mut TrialInfo, info: &Option<InformationCriteria>, params: usize
     t.at_bound += at_bound;
 }
 
-/// Fit the three structures of a combined series under `base.out_dir/<name>/` and choose one;
-/// writes `compare.json` and `compare.csv` there (not for a shard).
+fn new_info() -> TrialInfo {
+    TrialInfo { channels: BTreeMap::new(), k: 0, cost: 0.0, at_bound: 0, ratings: BTreeMap::new() }
+}
+
+/// ISO/TS 18571 of every angle target of an evaluation: channel -> (overall, peak).
+fn rate_targets(targets: &[Target], out_times: &[f64], ev: &Evaluation) -> BTreeMap<String, (f64, f64)> {
+    let mut out = BTreeMap::new();
+    for (k, tg) in targets.iter().enumerate().filter(|(_, t)| t.name.ends_with("_deg")) {
+        let tt: Vec<f64> = tg.index.iter().map(|&i| out_times[i]).collect();
+        let cy: Vec<f64> = tg.index.iter().map(|&i| ev.simulated_deg[k][i]).collect();
+        let peak = tg.value_deg.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        if let Ok(r) = rate((&tt, &tg.value_deg), (&tt, &cy)) {
+            out.insert(tg.name.clone(), (r.overall, peak));
+        }
+    }
+    out
+}
+
+/// The planes-apart structure: both planes' planar fits per trial, rated.
+fn fit_planes_apart(ds: &Dataset, opts: &RunOptions, obs: &dyn Observer) -> Result<BTreeMap<String, TrialInfo>> {
+    let fits = fit_dataset(ds, opts, &Prefixed { inner: obs, prefix: "planes-apart".into() })?;
+    let jobs = crate::fit::jobs(ds, &RunOptions { shard: None, ..opts.clone() })?;
+    let rated: Vec<Option<BTreeMap<String, (f64, f64)>>> = fits
+        .par_iter()
+        .map(|f| {
+            let job = jobs.iter().find(|j| j.trial.id == f.record.trial_id && j.plane == f.record.plane)?;
+            crate::with_chain_size!(job.template.segments.len(), N => {
+                let p = crate::fit::build_problem::<N>(job, &opts.settings).ok()?;
+                let ev = p.evaluate_values(&p.space.layout.pack_model(&f.model));
+                Some(rate_targets(&p.targets, &p.out_times, &ev))
+            })
+        })
+        .collect();
+    let mut per: BTreeMap<String, TrialInfo> = BTreeMap::new();
+    for (f, r) in fits.iter().zip(rated) {
+        let rec = &f.record;
+        let t = per.entry(rec.trial_id.clone()).or_insert_with(new_info);
+        add_info(t, &rec.information, rec.parameters.len(), rec.cost, rec.parameters.iter().filter(|p| p.at_bound).count());
+        t.ratings.extend(r.unwrap_or_default());
+    }
+    Ok(per)
+}
+
+/// A 2.5D structure: one fit per trial, rated.
+fn fit_25d(ds: &Dataset, opts: &RunOptions, template: &CombinedFile, name: &str, obs: &dyn Observer) -> Result<BTreeMap<String, TrialInfo>> {
+    let fits = fit_combined(ds, opts, template, &Prefixed { inner: obs, prefix: name.into() })?;
+    let jobs = crate::fit::combined::jobs(ds, &RunOptions { shard: None, ..opts.clone() }, template)?;
+    let rated: Vec<Option<BTreeMap<String, (f64, f64)>>> = fits
+        .par_iter()
+        .map(|f| {
+            let job = jobs.iter().find(|j| j.trial.id == f.record.trial_id)?;
+            crate::with_combined_size!(template.segments.len(), Q => {
+                let p = crate::fit::combined::build_problem::<Q>(job, &opts.settings).ok()?;
+                let ev = p.evaluate_values(&crate::fit::combined::pack(&p.space.layout, &f.model));
+                Some(rate_targets(&p.targets, &p.out_times, &ev))
+            })
+        })
+        .collect();
+    let mut per: BTreeMap<String, TrialInfo> = BTreeMap::new();
+    for (f, r) in fits.iter().zip(rated) {
+        let rec = &f.record;
+        let t = per.entry(rec.trial_id.clone()).or_insert_with(new_info);
+        add_info(t, &rec.information, rec.parameters.len(), rec.cost, rec.parameters.iter().filter(|p| p.at_bound).count());
+        t.ratings = r.unwrap_or_default();
+    }
+    Ok(per)
+}
+
+/// Per trial, the BIC of `f` with the channel variances counted on `reference`'s effective
+/// samples.
+fn bics(f: &Fitted, reference: &Fitted) -> Result<BTreeMap<String, f64>> {
+    let mut out = BTreeMap::new();
+    for (id, r) in &reference.per {
+        let names: Vec<&String> = r.channels.keys().collect();
+        let n_eff: Vec<f64> = names.iter().map(|n| r.channels[*n].1).collect();
+        let n_total: f64 = n_eff.iter().sum();
+        let t = f.per.get(id).ok_or_else(|| Error::Invalid(format!("trial {id}: no {} fit", f.name)))?;
+        let own: Vec<ChannelInformation> = names
+            .iter()
+            .map(|n| {
+                let (v, ne) = t.channels.get(*n).copied().unwrap_or((f64::INFINITY, 0.0));
+                ChannelInformation { name: Some((*n).clone()), variance_deg2: v, n_effective: ne }
+            })
+            .collect();
+        let ll = log_likelihood_with(&own, n_eff.iter().copied());
+        let k = t.k + names.len();
+        out.insert(id.clone(), k as f64 * n_total.max(1.0).ln() - 2.0 * ll);
+    }
+    Ok(out)
+}
+
+/// The 2.5D mechanisms of the forward selection: name, freed number, search bounds.
+pub const MECHANISMS: [(&str, &str, [f64; 2]); 4] = [
+    ("lag", "controller.activation.activation_tau_s", [0.0, 0.1]),
+    ("lag2", "controller.activation.excitation_tau_s", [0.0, 0.05]),
+    ("delay", "controller.neural_delay_s", [0.0, 0.05]),
+    ("head-weight", "controller.reference_weights.1", [0.0, 1.0]),
+];
+
+/// Fit the three structures of a combined series under `base.out_dir/<name>/`, go on from the
+/// better 2.5D one by forward selection, choose, and write `compare.json` and `compare.csv`
+/// (not for a shard).
 ///
 /// Errors: those of the fits, a trial missing from a candidate's fits, I/O errors.
 pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<CombinedComparison> {
-    let mut infos: Vec<BTreeMap<String, TrialInfo>> = Vec::new();
-    for name in CANDIDATES {
-        let opts = RunOptions { out_dir: base.out_dir.join(name), template: None, template_path: None, ..base.clone() };
-        let mut per: BTreeMap<String, TrialInfo> = BTreeMap::new();
-        let new = || TrialInfo { channels: BTreeMap::new(), k: 0, cost: 0.0, at_bound: 0 };
-        match name {
-            "planes-apart" => {
-                for f in fit_dataset(ds, &opts, &crate::observe::Prefixed { inner: obs, prefix: name.to_string() })? {
-                    let r = &f.record;
-                    let t = per.entry(r.trial_id.clone()).or_insert_with(new);
-                    add_info(t, &r.information, r.parameters.len(), r.cost, r.parameters.iter().filter(|p| p.at_bound).count());
-                }
-            }
-            _ => {
-                let mut template = CombinedFile::default_model();
-                if name == "planar" {
-                    template.controller.internal_model = InternalModel::Planar;
-                }
-                for f in fit_combined(ds, &opts, &template, &crate::observe::Prefixed { inner: obs, prefix: name.to_string() })? {
-                    let r = &f.record;
-                    let t = per.entry(r.trial_id.clone()).or_insert_with(new);
-                    add_info(t, &r.information, r.parameters.len(), r.cost, r.parameters.iter().filter(|p| p.at_bound).count());
-                }
-            }
+    let opts_for = |name: &str| RunOptions { out_dir: base.out_dir.join(name), template: None, template_path: None, ..base.clone() };
+    let kernel = |name: &str| {
+        let mut t = CombinedFile::default_model();
+        if name == "planar" {
+            t.controller.internal_model = InternalModel::Planar;
         }
-        infos.push(per);
+        t
+    };
+    let mut fitted = vec![Fitted { name: "planes-apart".into(), per: fit_planes_apart(ds, &opts_for("planes-apart"), obs)? }];
+    for name in ["planar", "coupled"] {
+        fitted.push(Fitted { name: name.into(), per: fit_25d(ds, &opts_for(name), &kernel(name), name, obs)? });
     }
-    let reference = CANDIDATES.iter().position(|&c| c == "coupled").expect("listed");
-    let ids: Vec<String> = infos[reference].keys().cloned().collect();
-    let mut trials = BTreeMap::new();
-    let mut totals = [0.0f64; 3];
+    let reference = 2; // coupled: the common effective samples
+    let base_bics: Vec<BTreeMap<String, f64>> = fitted.iter().map(|f| bics(f, &fitted[reference])).collect::<Result<_>>()?;
+    let ids: Vec<String> = fitted[reference].per.keys().cloned().collect();
+    let totals: Vec<f64> = base_bics.iter().map(|b| b.values().sum()).collect();
     let mut best = [0usize; 3];
+    let mut trials = BTreeMap::new();
     for id in &ids {
-        let refc = &infos[reference][id].channels;
-        let names: Vec<&String> = refc.keys().collect();
-        let n_eff: Vec<f64> = names.iter().map(|n| refc[*n].1).collect();
-        let n_total: f64 = n_eff.iter().sum();
-        let mut row = Vec::new();
-        for (c, per) in infos.iter().enumerate() {
-            let t = per.get(id).ok_or_else(|| Error::Invalid(format!("trial {id}: no {} fit", CANDIDATES[c])))?;
-            let own: Vec<crate::fit::identify::ChannelInformation> = names
-                .iter()
-                .map(|n| {
-                    let (v, ne) = t.channels.get(*n).copied().unwrap_or((f64::INFINITY, 0.0));
-                    crate::fit::identify::ChannelInformation { name: Some((*n).clone()), variance_deg2: v, n_effective: ne }
-                })
-                .collect();
-            let ll = log_likelihood_with(&own, n_eff.iter().copied());
-            let k = t.k + names.len();
-            let bic = k as f64 * n_total.max(1.0).ln() - 2.0 * ll;
-            totals[c] += bic;
-            row.push(bic);
-        }
-        let b = (0..3).min_by(|&a, &b| row[a].total_cmp(&row[b])).expect("three");
-        best[b] += 1;
+        let row: Vec<f64> = base_bics.iter().map(|b| b[id]).collect();
+        best[(0..3).min_by(|&a, &b| row[a].total_cmp(&row[b])).expect("three")] += 1;
         trials.insert(id.clone(), row);
     }
-    let chosen_i = (0..3).min_by(|&a, &b| totals[a].total_cmp(&totals[b])).expect("three");
-    let lowest = totals[chosen_i];
+    let base_i = (0..3).min_by(|&a, &b| totals[a].total_cmp(&totals[b])).expect("three");
+    let lowest = totals[base_i];
+    let mut cand_bic: Vec<(f64, usize)> = (0..3).map(|c| (totals[c], best[c])).collect();
+    let mut chosen = base_i;
+    let mut steps = Vec::new();
+    if base_i > 0 && base.shard.is_none() {
+        // Forward selection from the better 2.5D structure.
+        let kname = fitted[base_i].name.clone();
+        let mut current: Vec<usize> = Vec::new();
+        let mut parent = base_i;
+        let n = ids.len() as f64;
+        let need = ((ids.len() as f64 / 4.0).ceil() as usize).max(3).min(ids.len());
+        let n_seg = CombinedFile::default_model().segments.len();
+        loop {
+            let options: Vec<usize> =
+                (0..MECHANISMS.len()).filter(|m| !current.contains(m) && !(*m == 1 && !current.contains(&0)) && !(*m == 3 && n_seg < 2)).collect();
+            if options.is_empty() {
+                break;
+            }
+            let parent_bics = bics(&fitted[parent], &fitted[reference])?;
+            let parent_total: f64 = parent_bics.values().sum();
+            let mut results = Vec::new();
+            for &m in &options {
+                let mut set = current.clone();
+                set.push(m);
+                set.sort();
+                let name = std::iter::once(kname.clone()).chain(set.iter().map(|&i| MECHANISMS[i].0.to_string())).collect::<Vec<_>>().join("+");
+                let mut opts = opts_for(&name);
+                opts.settings.free = set.iter().map(|&i| FreeParam { path: MECHANISMS[i].1.into(), bounds: MECHANISMS[i].2 }).collect();
+                opts.settings.warm_from = Some(base.out_dir.join(&fitted[parent].name));
+                let per = fit_25d(ds, &opts, &kernel(&kname), &name, obs)?;
+                let f = Fitted { name: name.clone(), per };
+                let b = bics(&f, &fitted[reference])?;
+                let total: f64 = b.values().sum();
+                let better = ids.iter().filter(|id| b[*id] < parent_bics[*id]).count();
+                results.push((f, total, better, set));
+            }
+            let (bi, _) = results.iter().enumerate().min_by(|a, b| a.1 .1.total_cmp(&b.1 .1)).expect("options");
+            let mut taken = None;
+            for (i, (f, total, better, set)) in results.into_iter().enumerate() {
+                let delta = total - parent_total;
+                let accept = i == bi && delta < -(10.0 + 2.0 * n) && better >= need;
+                steps.push((f.name.clone(), delta, better, accept));
+                cand_bic.push((total, better));
+                fitted.push(f);
+                if accept {
+                    taken = Some((fitted.len() - 1, set));
+                }
+            }
+            match taken {
+                Some((i, set)) => {
+                    parent = i;
+                    chosen = i;
+                    current = set;
+                }
+                None => break,
+            }
+        }
+    }
     let median = |mut v: Vec<f64>| {
         v.sort_by(|a, b| a.total_cmp(b));
         v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
     };
-    let candidates = (0..3)
-        .map(|c| {
-            let per = &infos[c];
+    let candidates = fitted
+        .iter()
+        .zip(&cand_bic)
+        .map(|(f, &(total, better))| {
+            let per = &f.per;
             let any = per.values().next();
             let chans: Vec<String> = any.map(|t| t.channels.keys().cloned().collect()).unwrap_or_default();
-            let n_par: usize = any.map_or(0, |t| t.k);
             let params: usize = per.values().map(|t| t.k).sum();
+            let rated_0_8 = chans
+                .iter()
+                .map(|c| {
+                    let rated: Vec<f64> = per.values().filter_map(|t| t.ratings.get(c)).filter(|r| r.1 >= super::MIN_RATED_PEAK_DEG).map(|r| r.0).collect();
+                    let share = if rated.is_empty() { f64::NAN } else { rated.iter().filter(|&&r| r >= 0.8).count() as f64 / rated.len() as f64 };
+                    (c.clone(), (share, rated.len()))
+                })
+                .collect();
             CombinedCandidate {
-                name: CANDIDATES[c].into(),
-                n_parameters: n_par,
-                bic: totals[c],
-                delta_bic: totals[c] - lowest,
-                trials_best: best[c],
+                name: f.name.clone(),
+                n_parameters: any.map_or(0, |t| t.k),
+                bic: total,
+                delta_bic: total - lowest,
+                trials_best: better,
                 median_cost: median(per.values().map(|t| t.cost).collect()),
                 median_rmse_deg: chans
                     .iter()
                     .map(|n| (n.clone(), median(per.values().filter_map(|t| t.channels.get(n)).map(|x| x.0.sqrt()).collect())))
                     .collect(),
+                rated_0_8,
                 at_bound_fraction: per.values().map(|t| t.at_bound).sum::<usize>() as f64 / params.max(1) as f64,
-                fits_dir: CANDIDATES[c].into(),
+                fits_dir: f.name.clone(),
             }
         })
         .collect();
     let out = CombinedComparison {
         dataset: ds.dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
-        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with the coupled fit's effective sample sizes, k = fitted parameters + one variance per channel; summed over the trials, lowest chosen".into(),
+        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with the coupled fit's effective sample sizes, k = fitted parameters + one variance per channel; summed over the trials, the lowest of planes-apart, planar and coupled, then forward selection of lag, lag2, delay and head-weight from the better 2.5D structure (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three)".into(),
         candidates,
-        chosen: CANDIDATES[chosen_i].into(),
+        steps,
+        chosen: fitted[chosen].name.clone(),
         trials,
     };
     if base.shard.is_none() {
         crate::io::write_json_atomic(&base.out_dir.join("compare.json"), &out)?;
-        let mut csv = String::from("candidate,n_parameters,bic,delta_bic,trials_best,median_cost,at_bound_fraction,chosen\n");
+        let mut csv = String::from("candidate,n_parameters,bic,delta_bic,trials_best,median_cost,at_bound_fraction,chosen");
+        let chans: Vec<String> = out.candidates.first().map(|c| c.rated_0_8.keys().cloned().collect()).unwrap_or_default();
+        for c in &chans {
+            csv.push_str(&format!(",{c}.share_iso_ge_0_8"));
+        }
+        csv.push('\n');
         for c in &out.candidates {
             csv.push_str(&format!(
-                "{},{},{:.3},{:.3},{},{:.6},{:.4},{}\n",
+                "{},{},{:.3},{:.3},{},{:.6},{:.4},{}",
                 c.name,
                 c.n_parameters,
                 c.bic,
@@ -200,6 +367,10 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
                 c.at_bound_fraction,
                 c.name == out.chosen
             ));
+            for ch in &chans {
+                csv.push_str(&format!(",{:.3}", c.rated_0_8.get(ch).map_or(f64::NAN, |x| x.0)));
+            }
+            csv.push('\n');
         }
         crate::io::write_atomic(&base.out_dir.join("compare.csv"), csv.as_bytes())?;
     }

@@ -58,8 +58,13 @@ pub struct CombinedJob<'a> {
     pub window_s: f64,
     /// The fit file.
     pub file: PathBuf,
-    /// Hash of the trial's bytes, the settings, the template, the window and the version.
+    /// Hash of the trial's bytes, the settings, the template, the window, the warm start and
+    /// the version.
     pub hash: String,
+    /// Warm starts: this trial's fits of a simpler structure (`FitSettings::warm_from`); the
+    /// numbers they lack start at the template's values (in `occufit compare`, the no-effect
+    /// values), and the fit never ends above them.
+    pub warm: Vec<CombinedFile>,
 }
 
 /// The template: the user's, else the built-in 2.5D model; its `fit` block and onset dropped.
@@ -70,15 +75,62 @@ pub fn template_for(user: Option<&CombinedFile>) -> CombinedFile {
     m
 }
 
+/// The numbers of a combined model that a fit may free besides the gains and `Tr`: the neural
+/// delay, the two activation time constants and the reference weights
+/// (`controller.reference_weights.K`).
+pub const FREE_PATHS: &[&str] = &["controller.neural_delay_s", "controller.activation.excitation_tau_s", "controller.activation.activation_tau_s"];
+
+/// Whether `path` is a number [`set_free`] sets.
+pub fn is_free_path(path: &str) -> bool {
+    FREE_PATHS.contains(&path) || path.strip_prefix("controller.reference_weights.").is_some_and(|k| k.parse::<usize>().is_ok())
+}
+
+/// Set the freed number `path` ([`is_free_path`]) of a combined model to `v`; other paths are
+/// left alone.
+pub fn set_free(m: &mut CombinedFile, path: &str, v: f64) {
+    let c = &mut m.controller;
+    match path {
+        "controller.neural_delay_s" => c.neural_delay_s = Some(v),
+        "controller.activation.excitation_tau_s" => c.activation.get_or_insert_with(Default::default).excitation_tau_s = v,
+        "controller.activation.activation_tau_s" => c.activation.get_or_insert_with(Default::default).activation_tau_s = v,
+        _ => {
+            if let Some(k) = path.strip_prefix("controller.reference_weights.").and_then(|k| k.parse::<usize>().ok()) {
+                let n = m.segments.len();
+                let w = m.controller.reference_weights.get_or_insert_with(|| vec![0.0; n]);
+                if k < w.len() {
+                    w[k] = v;
+                }
+            }
+        }
+    }
+}
+
+/// The freed number `path` of a combined model (0 where absent).
+pub fn get_free(m: &CombinedFile, path: &str) -> f64 {
+    let c = &m.controller;
+    match path {
+        "controller.neural_delay_s" => c.neural_delay_s.unwrap_or(0.0),
+        "controller.activation.excitation_tau_s" => c.activation.map_or(0.0, |a| a.excitation_tau_s),
+        "controller.activation.activation_tau_s" => c.activation.map_or(0.0, |a| a.activation_tau_s),
+        _ => path
+            .strip_prefix("controller.reference_weights.")
+            .and_then(|k| k.parse::<usize>().ok())
+            .and_then(|k| c.reference_weights.as_ref().and_then(|w| w.get(k).copied()))
+            .unwrap_or(0.0),
+    }
+}
+
 /// The parameter layout of a combined template: four gains per segment and plane (sagittal
-/// rows first), `reaction_time_s`, and with one `Tr` per plane the lateral one.
+/// rows first), `reaction_time_s`, with one `Tr` per plane the lateral one, then the freed
+/// numbers of `settings.free` that [`set_free`] sets.
 pub fn layout_of(t: &CombinedFile, settings: &FitSettings) -> ParamLayout {
     let mut names: Vec<String> = t.segments.iter().map(|s| format!("{}.{}", s.name, Plane::Sagittal.as_str())).collect();
     names.extend(t.segments.iter().map(|s| format!("{}.{}", s.name, Plane::Lateral.as_str())));
-    let free: Vec<FreeParam> = match t.controller.reaction_time_s {
+    let mut free: Vec<FreeParam> = match t.controller.reaction_time_s {
         ReactionTime::PerPlane { .. } => vec![FreeParam { path: LATERAL_TR_PATH.into(), bounds: settings.bounds.reaction_time_s }],
         ReactionTime::Both(_) => Vec::new(),
     };
+    free.extend(settings.free.iter().filter(|f| is_free_path(&f.path)).cloned());
     ParamLayout::with_free(&names, &free)
 }
 
@@ -89,6 +141,10 @@ pub fn pack(layout: &ParamLayout, m: &CombinedFile) -> Vec<f64> {
     let mut v = layout.pack(&g, tr_s);
     if let Some(i) = layout.index(LATERAL_TR_PATH) {
         v[i] = tr_l;
+    }
+    for (i, f) in layout.free().iter().enumerate().filter(|(_, f)| f.path != LATERAL_TR_PATH) {
+        let slot = layout.names().len() - layout.free().len() + i;
+        v[slot] = get_free(m, &f.path);
     }
     v
 }
@@ -103,6 +159,10 @@ pub fn apply(layout: &ParamLayout, values: &[f64], m: &mut CombinedFile) {
         Some(i) => ReactionTime::PerPlane { sagittal: tr, lateral: values[i] },
         None => ReactionTime::Both(tr),
     };
+    let first = layout.names().len() - layout.free().len();
+    for (i, f) in layout.free().iter().enumerate().filter(|(_, f)| f.path != LATERAL_TR_PATH) {
+        set_free(m, &f.path, super::free::effective_value(&f.path, values[first + i]));
+    }
 }
 
 /// Both accelerations of a trial.
@@ -164,6 +224,9 @@ pub fn build_problem<const Q: usize>(job: &CombinedJob, settings: &FitSettings) 
     }
     let layout = layout_of(&job.template, settings);
     let lateral_tr_index = layout.index(LATERAL_TR_PATH);
+    let first = layout.names().len() - layout.free().len();
+    let free: Vec<(usize, String)> =
+        layout.free().iter().enumerate().filter(|(_, f)| f.path != LATERAL_TR_PATH).map(|(i, f)| (first + i, f.path.clone())).collect();
     // The planar stand-in that the problem carries but never runs (see `TrialProblem::combined`).
     let mut stand_in = crate::modelfile::ModelFile::default_for(Plane::Sagittal);
     stand_in.segments = (0..Q).map(|i| stand_in.segments[i % 2].clone()).collect();
@@ -178,7 +241,8 @@ pub fn build_problem<const Q: usize>(job: &CombinedJob, settings: &FitSettings) 
         ParamSpace { layout, bounds: settings.bounds },
         SimOptions { max_switches: Some(MAX_SWITCHES), ..SimOptions::default() },
     );
-    problem.combined = Some(Box::new(CombinedEngine { prep: CombinedPrepared::<Q>::new(&job.template), loads, lateral_tr_index }));
+    let template = (!free.is_empty()).then(|| job.template.clone());
+    problem.combined = Some(Box::new(CombinedEngine { prep: CombinedPrepared::<Q>::new(&job.template), loads, lateral_tr_index, template, free }));
     Ok(problem)
 }
 
@@ -280,9 +344,31 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions, template: &CombinedFile) -> 
                 (t0, OnsetSource::Detected)
             }
         };
+        let mut warm = Vec::new();
+        let mut warm_bytes = Vec::new();
+        if let Some(dir) = &opts.settings.warm_from {
+            let f = dir.join(format!("{}.json", trial.id));
+            if let Ok(text) = std::fs::read_to_string(&f) {
+                let mut m = CombinedFile::from_json_str(&text, &f)?;
+                if let Some(rec) = m.fit.take() {
+                    // The warm file's numbers, not its wall time, enter the hash.
+                    warm_bytes.extend_from_slice(serde_json::to_string(&(&m, rec.get("cost"))).unwrap_or_default().as_bytes());
+                }
+                warm.push(m);
+            }
+        }
         let settings_json = serde_json::to_string(&(&opts.settings, &t, "combined", window)).map_err(|e| Error::Invalid(e.to_string()))?;
-        let hash = format!("{:016x}", fnv1a(&[&bytes, settings_json.as_bytes(), env!("CARGO_PKG_VERSION").as_bytes()]));
-        v.push(CombinedJob { trial, template: t, onset_s, onset_source: src, window_s: window, file: opts.out_dir.join(format!("{}.json", trial.id)), hash });
+        let hash = format!("{:016x}", fnv1a(&[&bytes, settings_json.as_bytes(), env!("CARGO_PKG_VERSION").as_bytes(), &warm_bytes]));
+        v.push(CombinedJob {
+            trial,
+            template: t,
+            onset_s,
+            onset_source: src,
+            window_s: window,
+            file: opts.out_dir.join(format!("{}.json", trial.id)),
+            hash,
+            warm,
+        });
     }
     Ok(v)
 }

@@ -190,6 +190,11 @@ pub struct CombinedEngine<const Q: usize> {
     /// The layout index of the lateral plane's own `Tr` (`controller.reaction_time_s.lateral`),
     /// when the planes have one each; else `reaction_time_s` is both planes'.
     pub lateral_tr_index: Option<usize>,
+    /// The template, when the layout frees numbers of it beyond the gains and `Tr`
+    /// (`free`: layout index and path, set by [`crate::fit::combined::set_free`]).
+    pub template: Option<crate::modelfile::combined::CombinedFile>,
+    /// The freed numbers: layout index and path.
+    pub free: Vec<(usize, String)>,
 }
 
 impl<const Q: usize> CombinedEngine<Q> {
@@ -199,11 +204,23 @@ impl<const Q: usize> CombinedEngine<Q> {
         let (gains, tr) = layout.unpack(values);
         let n = Q / 2;
         let tr_lat = self.lateral_tr_index.map_or(tr, |i| values[i]);
-        let sch = self.prep.schedule(&gains[..n], &gains[n..], onset_s, [tr, tr_lat]);
+        let rebuilt;
+        let prep = match &self.template {
+            Some(t) if !self.free.is_empty() => {
+                let mut m = t.clone();
+                for (i, path) in &self.free {
+                    crate::fit::combined::set_free(&mut m, path, super::free::effective_value(path, values[*i]));
+                }
+                rebuilt = crate::sim::combined::CombinedPrepared::<Q>::new(&m);
+                &rebuilt
+            }
+            _ => &self.prep,
+        };
+        let sch = prep.schedule(&gains[..n], &gains[n..], onset_s, [tr, tr_lat]);
         let mut q = vec![SVector::<f64, Q>::zeros(); out_times.len()];
         let mut tension = vec![0.0; if belt { out_times.len() } else { 0 }];
-        self.prep.run(&sch, &self.loads, out_times, opts, &mut q, belt.then_some(&mut tension[..]));
-        let mut ch = self.prep.relative_deg(&q);
+        prep.run(&sch, &self.loads, out_times, opts, &mut q, belt.then_some(&mut tension[..]));
+        let mut ch = prep.relative_deg(&q);
         if belt {
             ch.push(tension.iter().map(|t| t / 1000.0).collect());
         }
