@@ -251,10 +251,44 @@ fn fit_job_q<const Q: usize>(job: &CombinedJob, settings: &FitSettings, dataset_
     let problem = build_problem::<Q>(job, settings)?;
     let names: Vec<String> = problem.space.layout.names().to_vec();
     let seed = fnv1a(&[&settings.seed.to_le_bytes(), job.trial.id.as_bytes(), b"combined"]);
-    let (opt, stand_in) =
-        optimize::optimize_dense(&problem, &settings.optimizer, seed, &[]).map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
-    let values = problem.space.values(&opt.unit);
-    let ev = problem.evaluate_values(&values);
+    let lay = &problem.space.layout;
+    // A warm model's values in this layout: its gains and Tr, the freed numbers it has, the
+    // template's for the rest.
+    let warm_values = |w: &CombinedFile| {
+        let mut m = job.template.clone();
+        m.controller.gains = w.controller.gains.clone();
+        m.controller.reaction_time_s = w.controller.reaction_time_s;
+        for f in lay.free() {
+            if f.path != LATERAL_TR_PATH {
+                set_free(&mut m, &f.path, get_free(w, &f.path));
+            }
+        }
+        pack(lay, &m)
+    };
+    let warm_units: Vec<Vec<f64>> =
+        job.warm.iter().map(|w| warm_values(w).iter().enumerate().map(|(i, &v)| problem.space.unit(i, v).clamp(0.0, 1.0)).collect()).collect();
+    let (opt, stand_in) = optimize::optimize_dense(&problem, &settings.optimizer, seed, &warm_units)
+        .map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
+    let snap = |mut v: Vec<f64>| {
+        let first = lay.names().len() - lay.free().len();
+        for (i, f) in lay.free().iter().enumerate() {
+            v[first + i] = super::free::effective_value(&f.path, v[first + i]);
+        }
+        v
+    };
+    let mut values = snap(problem.space.values(&opt.unit));
+    let mut ev = problem.evaluate_values(&values);
+    // Never above a warm start (a simpler structure nested in this one): its own values as they are.
+    for w in &job.warm {
+        let v = snap(warm_values(w));
+        let inside = v.iter().enumerate().all(|(i, &x)| (-1e-9..=1.0 + 1e-9).contains(&problem.space.unit(i, x)));
+        if inside {
+            let e = problem.evaluate_values(&v);
+            if problem.cost_of(&e) < problem.cost_of(&ev) {
+                (values, ev) = (v, e);
+            }
+        }
+    }
     let unit: Vec<f64> = values.iter().enumerate().map(|(i, &v)| problem.space.unit(i, v).clamp(0.0, 1.0)).collect();
     let ident = identify::identify(&problem, &unit, &names);
     let cost = problem.cost_of(&ev);

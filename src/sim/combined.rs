@@ -16,6 +16,7 @@
 
 use crate::control::combined::{Controller25, Schedule25};
 use crate::error::{Error, Result};
+use crate::model::body::TrigCache;
 use crate::model::combined::{projected, Body25, Trig25};
 use crate::modelfile::combined::CombinedFile;
 use crate::modelfile::Gains;
@@ -96,6 +97,16 @@ struct Rhs<'a, const Q: usize> {
     inv_tau: [f64; 2],
     cache_t: f64,
     cache_u: SVector<f64, Q>,
+    /// Sines and cosines of the integrated and of the sensed coordinates (most evaluations
+    /// need no libm call: `TrigCache`'s angle-addition series).
+    trig: TrigCache<Q>,
+    trig_sensed: TrigCache<Q>,
+}
+
+#[inline]
+fn trig_of<const Q: usize>(cache: &mut TrigCache<Q>, q: &SVector<f64, Q>) -> Trig25<Q> {
+    let t = cache.get(q);
+    Trig25 { s: t.s, c: t.c }
 }
 
 impl<const Q: usize> Rhs<'_, Q> {
@@ -125,7 +136,8 @@ impl<const Q: usize> Rhs<'_, Q> {
                 return self.cache_u;
             }
             let (p, w) = self.sensed(t - self.ctl.delay_s);
-            let u = self.ctl.command(t, &Trig25::of(&p), &p, &w, a_hat);
+            let trs = trig_of(&mut self.trig_sensed, &p);
+            let u = self.ctl.command(t, &trs, &p, &w, a_hat);
             self.cache_t = t;
             self.cache_u = u;
             u
@@ -136,7 +148,7 @@ impl<const Q: usize> Rhs<'_, Q> {
 
     #[inline]
     fn eval(&mut self, t: f64, a: [f64; 2], y: &Y<Q>, modes: u64) -> Y<Q> {
-        let tr = Trig25::of(&y.q);
+        let tr = trig_of(&mut self.trig, &y.q);
         let u = self.command_at(t, a, &tr, y);
         let (e, dx1, dx2) = match self.ctl.n_lags {
             0 => (u, SVector::zeros(), SVector::zeros()),
@@ -228,7 +240,19 @@ fn integrate<const Q: usize>(
     for (inv, tau) in inv_tau.iter_mut().zip(&ctl.lags[..ctl.n_lags]) {
         *inv = 1.0 / tau;
     }
-    let mut rhs = Rhs { body, ctl, loads, q0: body.q0, recs: Vec::new(), cursor: 0, inv_tau, cache_t: f64::NAN, cache_u: SVector::zeros() };
+    let mut rhs = Rhs {
+        body,
+        ctl,
+        loads,
+        q0: body.q0,
+        recs: Vec::new(),
+        cursor: 0,
+        inv_tau,
+        cache_t: f64::NAN,
+        cache_u: SVector::zeros(),
+        trig: TrigCache::new(),
+        trig_sensed: TrigCache::new(),
+    };
     let zero = SVector::<f64, Q>::zeros();
     let a0 = [loads.x.at(t_start), loads.y.at(t_start)];
     let u0 = ctl.command(t_start, &Trig25::of(&body.q0), &body.q0, &zero, ctl.perceived(t_start, a0, loads));
