@@ -89,6 +89,8 @@ pub fn run(args: Args) -> Result<()> {
         }
         let mut settings = crate::fit::settings::fit_settings(&opts.fit, None)?;
         settings.scale_by_subject = opts.scale_by_subject;
+        // The planar selection's wide search bounds for every structure.
+        settings.bounds = serde_json::from_value(crate::compare::mechanisms::wide_bounds()).map_err(|e| crate::error::Error::Invalid(e.to_string()))?;
         let run = crate::fit::RunOptions {
             out_dir: out_dir.clone(),
             template: None,

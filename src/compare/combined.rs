@@ -13,8 +13,9 @@
 //! number of trials whose own BIC it lowers is reported beside it.
 //!
 //! When a 2.5D structure wins, the forward selection goes on from it in the 2.5D form of the
-//! planar selection's controller mechanisms: an activation lag, a second lag, a neural delay
-//! and the head's reference weight, each added at its no-effect value with the parent's fits as
+//! planar selection's mechanisms: an activation lag, a second lag, a neural delay, the head's
+//! reference weight, passive lumbar and neck joints (both planes), a backrest and two lateral
+//! bolsters, each added at its no-effect value with the parent's fits as
 //! warm starts (so a child never fits worse than its parent), by the planar rule: the best
 //! child is taken when its total BIC is lower by more than 10 + 2 per trial and it lowers the
 //! BIC of at least a quarter of the trials (and three). Every structure on the path is rated
@@ -206,13 +207,71 @@ fn bics(f: &Fitted, reference: &Fitted) -> Result<BTreeMap<String, f64>> {
     Ok(out)
 }
 
-/// The 2.5D mechanisms of the forward selection: name, freed number, search bounds.
-pub const MECHANISMS: [(&str, &str, [f64; 2]); 4] = [
-    ("lag", "controller.activation.activation_tau_s", [0.0, 0.1]),
-    ("lag2", "controller.activation.excitation_tau_s", [0.0, 0.05]),
-    ("delay", "controller.neural_delay_s", [0.0, 0.05]),
-    ("head-weight", "controller.reference_weights.1", [0.0, 1.0]),
+/// The 2.5D mechanisms of the forward selection, with the planar selection's search bounds:
+/// name and freed numbers with their bounds. The passive joints act in both planes; the
+/// backrest and the two bolsters are the walls of `occufit model --example --plane combined`.
+/// A freed number's path and search bounds.
+pub type Freed = (&'static str, [f64; 2]);
+
+/// See the item's documentation above.
+pub const MECHANISMS: [(&str, &[Freed]); 8] = [
+    ("lag", &[("controller.activation.activation_tau_s", [0.0, 0.2])]),
+    ("lag2", &[("controller.activation.excitation_tau_s", [0.0, 0.1])]),
+    ("delay", &[("controller.neural_delay_s", [0.0, 0.06])]),
+    ("head-weight", &[("controller.reference_weights.1", [0.0, 1.0])]),
+    ("lumbar", &[("passive.torso.stiffness_nm_per_rad", [0.0, 400.0]), ("passive.torso.damping_nms_per_rad", [0.0, 40.0])]),
+    ("neck", &[("passive.head.stiffness_nm_per_rad", [0.0, 100.0]), ("passive.head.damping_nms_per_rad", [0.0, 10.0])]),
+    ("backrest", &[("contacts.backrest.stiffness_n_per_m", [0.0, 500000.0]), ("contacts.backrest.damping_ns_per_m", [0.0, 3000.0])]),
+    (
+        "supports",
+        &[
+            ("contacts.bolster_left.stiffness_n_per_m", [0.0, 500000.0]),
+            ("contacts.bolster_right.stiffness_n_per_m", [0.0, 500000.0]),
+            ("contacts.bolster_left.damping_ns_per_m", [0.0, 3000.0]),
+            ("contacts.bolster_right.damping_ns_per_m", [0.0, 3000.0]),
+        ],
+    ),
 ];
+
+/// The kernel `name` (`planar` or `coupled`) with the blocks of the mechanisms `set` at their
+/// no-effect values (zero stiffness and damping: inert, so a parent's fit is exactly a child's).
+fn template_with(name: &str, set: &[usize]) -> CombinedFile {
+    let mut t = CombinedFile::default_model();
+    if name == "planar" {
+        t.controller.internal_model = InternalModel::Planar;
+    }
+    let ex = CombinedFile::example_model();
+    for &i in set {
+        match MECHANISMS[i].0 {
+            "lumbar" | "neck" => {
+                let joint = if MECHANISMS[i].0 == "lumbar" { "torso" } else { "head" };
+                let mut p = ex
+                    .passive
+                    .as_ref()
+                    .expect("example")
+                    .iter()
+                    .find(|p| p.joint == crate::modelfile::SegmentRef::Name(joint.into()))
+                    .expect("example joint")
+                    .clone();
+                (p.stiffness_nm_per_rad, p.cubic_nm_per_rad3, p.damping_nms_per_rad) = (0.0, 0.0, 0.0);
+                t.passive.get_or_insert_with(Vec::new).push(p);
+            }
+            "backrest" | "supports" => {
+                for c in ex.contacts.as_ref().expect("example") {
+                    let name = c.name.as_deref().unwrap_or("");
+                    let wanted = if MECHANISMS[i].0 == "backrest" { name == "backrest" } else { name.starts_with("bolster") };
+                    if wanted {
+                        let mut c = c.clone();
+                        (c.stiffness_n_per_m, c.damping_ns_per_m) = (0.0, 0.0);
+                        t.contacts.get_or_insert_with(Vec::new).push(c);
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    t
+}
 
 /// Fit the three structures of a combined series under `base.out_dir/<name>/`, go on from the
 /// better 2.5D one by forward selection, choose, and write `compare.json` and `compare.csv`
@@ -221,13 +280,7 @@ pub const MECHANISMS: [(&str, &str, [f64; 2]); 4] = [
 /// Errors: those of the fits, a trial missing from a candidate's fits, I/O errors.
 pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<CombinedComparison> {
     let opts_for = |name: &str| RunOptions { out_dir: base.out_dir.join(name), template: None, template_path: None, ..base.clone() };
-    let kernel = |name: &str| {
-        let mut t = CombinedFile::default_model();
-        if name == "planar" {
-            t.controller.internal_model = InternalModel::Planar;
-        }
-        t
-    };
+    let kernel = |name: &str| template_with(name, &[]);
     let mut fitted = vec![Fitted { name: "planes-apart".into(), per: fit_planes_apart(ds, &opts_for("planes-apart"), obs)? }];
     for name in ["planar", "coupled"] {
         fitted.push(Fitted { name: name.into(), per: fit_25d(ds, &opts_for(name), &kernel(name), name, obs)? });
@@ -258,7 +311,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
         let n_seg = CombinedFile::default_model().segments.len();
         loop {
             let options: Vec<usize> =
-                (0..MECHANISMS.len()).filter(|m| !current.contains(m) && !(*m == 1 && !current.contains(&0)) && !(*m == 3 && n_seg < 2)).collect();
+                (0..MECHANISMS.len()).filter(|m| !current.contains(m) && (*m != 1 || current.contains(&0)) && (*m != 3 || n_seg >= 2)).collect();
             if options.is_empty() {
                 break;
             }
@@ -271,9 +324,14 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
                 set.sort();
                 let name = std::iter::once(kname.clone()).chain(set.iter().map(|&i| MECHANISMS[i].0.to_string())).collect::<Vec<_>>().join("+");
                 let mut opts = opts_for(&name);
-                opts.settings.free = set.iter().map(|&i| FreeParam { path: MECHANISMS[i].1.into(), bounds: MECHANISMS[i].2 }).collect();
+                opts.settings.free = set.iter().flat_map(|&i| MECHANISMS[i].1.iter().map(|(p, b)| FreeParam { path: (*p).into(), bounds: *b })).collect();
                 opts.settings.warm_from = Some(base.out_dir.join(&fitted[parent].name));
-                let per = fit_25d(ds, &opts, &kernel(&kname), &name, obs)?;
+                // Screening effort (as the planar selection's): a lighter swarm, the parent's
+                // fit as a warm start, probe starts of the added numbers.
+                let o = &mut opts.settings.optimizer;
+                o.particles = (o.particles / 4).max(8);
+                o.iterations = (o.iterations / 2).max(10);
+                let per = fit_25d(ds, &opts, &template_with(&kname, &set), &name, obs)?;
                 let f = Fitted { name: name.clone(), per };
                 let b = bics(&f, &fitted[reference])?;
                 let total: f64 = b.values().sum();
@@ -341,7 +399,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
         .collect();
     let out = CombinedComparison {
         dataset: ds.dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
-        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with the coupled fit's effective sample sizes, k = fitted parameters + one variance per channel; summed over the trials, the lowest of planes-apart, planar and coupled, then forward selection of lag, lag2, delay and head-weight from the better 2.5D structure (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three)".into(),
+        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with the coupled fit's effective sample sizes, k = fitted parameters + one variance per channel; summed over the trials, the lowest of planes-apart, planar and coupled, then forward selection of lag, lag2, delay, head-weight, lumbar, neck, backrest and supports from the better 2.5D structure (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three)".into(),
         candidates,
         steps,
         chosen: fitted[chosen].name.clone(),

@@ -11,7 +11,8 @@
 //! `reaction_time_s` (the sagittal one, `controller.reaction_time_s.lateral` the lateral one
 //! when the template gives one per plane).
 
-use super::free::FreeParam;
+use super::free::{get_free, set_free, FreeParam};
+pub use super::free::{is_free_path, FREE_PATHS};
 use super::layout::ParamLayout;
 use super::problem::{CombinedEngine, ParamSpace, Target, TrialProblem};
 use super::{channel_fits, fnv1a, identify, optimize, FitRecord, FitSettings, RunOptions, BELT_CHANNEL, COST_DEFINITION, MAX_SWITCHES};
@@ -73,51 +74,6 @@ pub fn template_for(user: Option<&CombinedFile>) -> CombinedFile {
     m.fit = None;
     m.controller.onset_s = None;
     m
-}
-
-/// The numbers of a combined model that a fit may free besides the gains and `Tr`: the neural
-/// delay, the two activation time constants and the reference weights
-/// (`controller.reference_weights.K`).
-pub const FREE_PATHS: &[&str] = &["controller.neural_delay_s", "controller.activation.excitation_tau_s", "controller.activation.activation_tau_s"];
-
-/// Whether `path` is a number [`set_free`] sets.
-pub fn is_free_path(path: &str) -> bool {
-    FREE_PATHS.contains(&path) || path.strip_prefix("controller.reference_weights.").is_some_and(|k| k.parse::<usize>().is_ok())
-}
-
-/// Set the freed number `path` ([`is_free_path`]) of a combined model to `v`; other paths are
-/// left alone.
-pub fn set_free(m: &mut CombinedFile, path: &str, v: f64) {
-    let c = &mut m.controller;
-    match path {
-        "controller.neural_delay_s" => c.neural_delay_s = Some(v),
-        "controller.activation.excitation_tau_s" => c.activation.get_or_insert_with(Default::default).excitation_tau_s = v,
-        "controller.activation.activation_tau_s" => c.activation.get_or_insert_with(Default::default).activation_tau_s = v,
-        _ => {
-            if let Some(k) = path.strip_prefix("controller.reference_weights.").and_then(|k| k.parse::<usize>().ok()) {
-                let n = m.segments.len();
-                let w = m.controller.reference_weights.get_or_insert_with(|| vec![0.0; n]);
-                if k < w.len() {
-                    w[k] = v;
-                }
-            }
-        }
-    }
-}
-
-/// The freed number `path` of a combined model (0 where absent).
-pub fn get_free(m: &CombinedFile, path: &str) -> f64 {
-    let c = &m.controller;
-    match path {
-        "controller.neural_delay_s" => c.neural_delay_s.unwrap_or(0.0),
-        "controller.activation.excitation_tau_s" => c.activation.map_or(0.0, |a| a.excitation_tau_s),
-        "controller.activation.activation_tau_s" => c.activation.map_or(0.0, |a| a.activation_tau_s),
-        _ => path
-            .strip_prefix("controller.reference_weights.")
-            .and_then(|k| k.parse::<usize>().ok())
-            .and_then(|k| c.reference_weights.as_ref().and_then(|w| w.get(k).copied()))
-            .unwrap_or(0.0),
-    }
 }
 
 /// The parameter layout of a combined template: four gains per segment and plane (sagittal

@@ -284,6 +284,98 @@ pub fn with_values(template_json: &Value, free: &[FreeParam], values: &[f64]) ->
     Ok(m)
 }
 
+// The freed numbers of a combined (2.5D) model, set on the typed file.
+
+/// The numbers of a combined model that a fit may free besides the gains and `Tr`: the neural
+/// delay, the two activation time constants and the reference weights
+/// (`controller.reference_weights.K`).
+pub const FREE_PATHS: &[&str] = &["controller.neural_delay_s", "controller.activation.excitation_tau_s", "controller.activation.activation_tau_s"];
+
+/// Whether `path` is a number [`set_free`] sets: the controller's above,
+/// `controller.reference_weights.K`, `passive.<joint>.{stiffness_nm_per_rad,
+/// damping_nms_per_rad}` (an entry acting in both planes) and
+/// `contacts.<name>.{stiffness_n_per_m, damping_ns_per_m}`.
+pub fn is_free_path(path: &str) -> bool {
+    FREE_PATHS.contains(&path) || path.strip_prefix("controller.reference_weights.").is_some_and(|k| k.parse::<usize>().is_ok()) || block_path(path).is_some()
+}
+
+/// `(block, entry name, field)` of a `passive.` or `contacts.` path.
+fn block_path(path: &str) -> Option<(&str, &str, &str)> {
+    let mut it = path.splitn(3, '.');
+    let (b, name, field) = (it.next()?, it.next()?, it.next()?);
+    let ok = match b {
+        "passive" => matches!(field, "stiffness_nm_per_rad" | "damping_nms_per_rad" | "cubic_nm_per_rad3"),
+        "contacts" => matches!(field, "stiffness_n_per_m" | "damping_ns_per_m"),
+        _ => false,
+    };
+    ok.then_some((b, name, field))
+}
+
+/// The number a block path names, if the model has that entry.
+fn block_number<'m>(m: &'m mut crate::modelfile::combined::CombinedFile, path: &str) -> Option<&'m mut f64> {
+    let (b, name, field) = block_path(path)?;
+    let names: Vec<String> = m.segments.iter().map(|s| s.name.clone()).collect();
+    let names: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
+    match b {
+        "passive" => {
+            let k = names.iter().position(|n| *n == name)?;
+            let p = m.passive.as_mut()?.iter_mut().find(|p| p.plane.is_none() && p.joint.resolve(&names) == Some(k))?;
+            Some(match field {
+                "stiffness_nm_per_rad" => &mut p.stiffness_nm_per_rad,
+                "damping_nms_per_rad" => &mut p.damping_nms_per_rad,
+                _ => &mut p.cubic_nm_per_rad3,
+            })
+        }
+        _ => {
+            let c = m.contacts.as_mut()?.iter_mut().find(|c| c.name.as_deref() == Some(name))?;
+            Some(if field == "stiffness_n_per_m" { &mut c.stiffness_n_per_m } else { &mut c.damping_ns_per_m })
+        }
+    }
+}
+
+/// Set the freed number `path` ([`is_free_path`]) of a combined model to `v`; other paths (and
+/// block entries the model does not have) are left alone.
+pub fn set_free(m: &mut crate::modelfile::combined::CombinedFile, path: &str, v: f64) {
+    if let Some(x) = block_number(m, path) {
+        *x = v;
+        return;
+    }
+    let c = &mut m.controller;
+    match path {
+        "controller.neural_delay_s" => c.neural_delay_s = Some(v),
+        "controller.activation.excitation_tau_s" => c.activation.get_or_insert_with(Default::default).excitation_tau_s = v,
+        "controller.activation.activation_tau_s" => c.activation.get_or_insert_with(Default::default).activation_tau_s = v,
+        _ => {
+            if let Some(k) = path.strip_prefix("controller.reference_weights.").and_then(|k| k.parse::<usize>().ok()) {
+                let n = m.segments.len();
+                let w = m.controller.reference_weights.get_or_insert_with(|| vec![0.0; n]);
+                if k < w.len() {
+                    w[k] = v;
+                }
+            }
+        }
+    }
+}
+
+/// The freed number `path` of a combined model (0 where absent).
+pub fn get_free(m: &crate::modelfile::combined::CombinedFile, path: &str) -> f64 {
+    if block_path(path).is_some() {
+        let mut c = m.clone();
+        return block_number(&mut c, path).map_or(0.0, |x| *x);
+    }
+    let c = &m.controller;
+    match path {
+        "controller.neural_delay_s" => c.neural_delay_s.unwrap_or(0.0),
+        "controller.activation.excitation_tau_s" => c.activation.map_or(0.0, |a| a.excitation_tau_s),
+        "controller.activation.activation_tau_s" => c.activation.map_or(0.0, |a| a.activation_tau_s),
+        _ => path
+            .strip_prefix("controller.reference_weights.")
+            .and_then(|k| k.parse::<usize>().ok())
+            .and_then(|k| c.reference_weights.as_ref().and_then(|w| w.get(k).copied()))
+            .unwrap_or(0.0),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

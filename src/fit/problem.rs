@@ -191,7 +191,7 @@ pub struct CombinedEngine<const Q: usize> {
     /// when the planes have one each; else `reaction_time_s` is both planes'.
     pub lateral_tr_index: Option<usize>,
     /// The template, when the layout frees numbers of it beyond the gains and `Tr`
-    /// (`free`: layout index and path, set by [`crate::fit::combined::set_free`]).
+    /// (`free`: layout index and path, set by [`crate::fit::free::set_free`]).
     pub template: Option<crate::modelfile::combined::CombinedFile>,
     /// The freed numbers: layout index and path.
     pub free: Vec<(usize, String)>,
@@ -209,7 +209,7 @@ impl<const Q: usize> CombinedEngine<Q> {
             Some(t) if !self.free.is_empty() => {
                 let mut m = t.clone();
                 for (i, path) in &self.free {
-                    crate::fit::combined::set_free(&mut m, path, super::free::effective_value(path, values[*i]));
+                    crate::fit::free::set_free(&mut m, path, super::free::effective_value(path, values[*i]));
                 }
                 rebuilt = crate::sim::combined::CombinedPrepared::<Q>::new(&m);
                 &rebuilt
