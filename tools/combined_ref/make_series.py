@@ -113,8 +113,10 @@ SUBJECTS_C3 = [  # the private coupled series: other subjects
 LEVEL = {"slack": 0.45, "average": 1.0, "tense": 1.6}
 
 # Series B (shipped): the planar (thesis) controller; gains (kp_low, kd_low, kp_high, kd_high in 1/s^2, 1/s) per
-# segment of the 3-segment plant: lower torso, upper torso, head-neck. Of the order of the thesis' table 4.10
-# (combined maneuver: torso kp_high,f 10, head kp_high,f 25; lateral 84-107 with low gains 17-48).
+# segment of the 3-segment plant: lower torso, upper torso, head-neck. The frontal kp_high are of the order of the
+# thesis' table 4.10 (combined maneuver: torso kp_high,f 10, head 25); the lateral ones are lower than its 84-107
+# (here soft bolsters, passive joints and the belt carry part of the lateral load). Chosen, with the internal model's
+# too small masses and the soft blocks, for clean peaks of the thesis' size (section 4.3.3).
 CFG_B = dict(
     name="series B",
     seed=20240611,
