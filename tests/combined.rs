@@ -149,6 +149,39 @@ fn the_planar_models_are_reproduced_to_round_off_when_one_acceleration_is_zero()
     }
 }
 
+/// The perfect computed-torque shortcut (`q'' = v + M^-1 Q_a(a - a^)`, one mass matrix and no
+/// bias per evaluation), the rest skip before the onset and the closed form after `tp` give the
+/// motion of the full law integrated throughout (`allow_fast_path: false`) to RK4's error at
+/// 10 ms steps (~1e-6 deg): with and without reference weights (which leave the closed form
+/// but not the shortcut), on a pulse that is exactly zero before the onset and on one with
+/// sensor noise there (no rest skip).
+#[test]
+fn the_perfect_model_shortcuts_match_the_full_law() {
+    let slow = SimOptions { allow_fast_path: false, ..SimOptions::default() };
+    let clean = loads(1.0, 1.0);
+    let mut noisy_x = clean.x.a_h_mps2.clone();
+    let mut noisy_y = clean.y.a_h_mps2.clone();
+    for (i, (x, y)) in noisy_x.iter_mut().zip(noisy_y.iter_mut()).enumerate().take(10) {
+        *x += 0.05 * ((i as f64) * 1.7).sin();
+        *y -= 0.05 * ((i as f64) * 2.3).cos();
+    }
+    let noisy = Loads::new(clean.x.time_s.clone(), noisy_x, noisy_y).unwrap();
+    for weights in [None, Some(vec![0.0, 0.4])] {
+        let mut m = CombinedFile::default_model();
+        m.controller.onset_s = Some(0.1);
+        m.controller.reference_weights = weights.clone();
+        for l in [&clean, &noisy] {
+            let t = &l.x.time_s;
+            let fast = occufit::sim::combined::simulate(&m, l, t, &SimOptions::default()).unwrap();
+            let full = occufit::sim::combined::simulate(&m, l, t, &slow).unwrap();
+            let d = common::max_abs_diff(&fast.angles_deg, &full.angles_deg);
+            assert!(d < 1e-5, "weights {weights:?}: the shortcuts differ from the full law by {d} deg");
+            let moved = full.angles_deg.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+            assert!(moved > 1.0, "the motion is {moved} deg: nothing to compare");
+        }
+    }
+}
+
 #[test]
 fn energy_is_conserved_without_control_field_and_damping() {
     let mut m = CombinedFile::example_model();

@@ -8,8 +8,10 @@
 //!
 //! The criterion is the comparison's of the planar selection, on one set of data: per trial,
 //! the BIC of the four angle channels, every candidate's channel variances counted with the
-//! same effective sample sizes (those of the `coupled` fit), `k` = fitted parameters plus one
-//! variance per channel; the structure with the lowest total over the trials is chosen, and the
+//! same effective sample sizes (those of the compared candidate that fits the trial best, the
+//! lowest cost: among the three base structures, then among a step's parent and children),
+//! `k` = fitted parameters plus one variance per channel; the structure with the lowest total
+//! over the trials is chosen, and the
 //! number of trials whose own BIC it lowers is reported beside it.
 //!
 //! When a 2.5D structure wins, the forward selection goes on from it in the 2.5D form of the
@@ -48,7 +50,8 @@ pub struct CombinedCandidate {
     pub n_parameters: usize,
     /// Total BIC over the trials (angle channels, common effective samples).
     pub bic: f64,
-    /// BIC minus the lowest total of the three base structures.
+    /// A base structure: its BIC minus the lowest of the three. A step's candidate: its BIC
+    /// minus its parent's, both on the step's common effective samples.
     pub delta_bic: f64,
     /// Trials in which this candidate has the lowest BIC of the three base structures (for a
     /// step: in which it lowers its parent's).
@@ -184,25 +187,33 @@ fn fit_25d(ds: &Dataset, opts: &RunOptions, template: &CombinedFile, name: &str,
     Ok(per)
 }
 
-/// Per trial, the BIC of `f` with the channel variances counted on `reference`'s effective
-/// samples.
-fn bics(f: &Fitted, reference: &Fitted) -> Result<BTreeMap<String, f64>> {
-    let mut out = BTreeMap::new();
-    for (id, r) in &reference.per {
+/// Per trial, the BIC of every member of `set` over the four angle channels, the channel
+/// variances counted on common effective samples: those of the member that fits the trial best
+/// (the lowest cost), as the planar comparison's criterion does. A fixed reference would count
+/// a channel its smooth misfit leaves with few effective samples as nearly uninformative, so
+/// that a structure mending that channel could not win.
+fn bics(set: &[&Fitted]) -> Result<Vec<BTreeMap<String, f64>>> {
+    let mut out = vec![BTreeMap::new(); set.len()];
+    let Some(first) = set.first() else { return Ok(out) };
+    for id in first.per.keys() {
+        let per: Vec<&TrialInfo> =
+            set.iter().map(|f| f.per.get(id).ok_or_else(|| Error::Invalid(format!("trial {id}: no {} fit", f.name)))).collect::<Result<_>>()?;
+        let r = per.iter().min_by(|a, b| a.cost.total_cmp(&b.cost)).expect("non-empty set");
         let names: Vec<&String> = r.channels.keys().collect();
         let n_eff: Vec<f64> = names.iter().map(|n| r.channels[*n].1).collect();
         let n_total: f64 = n_eff.iter().sum();
-        let t = f.per.get(id).ok_or_else(|| Error::Invalid(format!("trial {id}: no {} fit", f.name)))?;
-        let own: Vec<ChannelInformation> = names
-            .iter()
-            .map(|n| {
-                let (v, ne) = t.channels.get(*n).copied().unwrap_or((f64::INFINITY, 0.0));
-                ChannelInformation { name: Some((*n).clone()), variance_deg2: v, n_effective: ne }
-            })
-            .collect();
-        let ll = log_likelihood_with(&own, n_eff.iter().copied());
-        let k = t.k + names.len();
-        out.insert(id.clone(), k as f64 * n_total.max(1.0).ln() - 2.0 * ll);
+        for (o, t) in out.iter_mut().zip(&per) {
+            let own: Vec<ChannelInformation> = names
+                .iter()
+                .map(|n| {
+                    let (v, ne) = t.channels.get(*n).copied().unwrap_or((f64::INFINITY, 0.0));
+                    ChannelInformation { name: Some((*n).clone()), variance_deg2: v, n_effective: ne }
+                })
+                .collect();
+            let ll = log_likelihood_with(&own, n_eff.iter().copied());
+            let k = t.k + names.len();
+            o.insert(id.clone(), k as f64 * n_total.max(1.0).ln() - 2.0 * ll);
+        }
     }
     Ok(out)
 }
@@ -285,9 +296,8 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
     for name in ["planar", "coupled"] {
         fitted.push(Fitted { name: name.into(), per: fit_25d(ds, &opts_for(name), &kernel(name), name, obs)? });
     }
-    let reference = 2; // coupled: the common effective samples
-    let base_bics: Vec<BTreeMap<String, f64>> = fitted.iter().map(|f| bics(f, &fitted[reference])).collect::<Result<_>>()?;
-    let ids: Vec<String> = fitted[reference].per.keys().cloned().collect();
+    let base_bics = bics(&fitted.iter().collect::<Vec<_>>())?;
+    let ids: Vec<String> = fitted[0].per.keys().cloned().collect();
     let totals: Vec<f64> = base_bics.iter().map(|b| b.values().sum()).collect();
     let mut best = [0usize; 3];
     let mut trials = BTreeMap::new();
@@ -298,7 +308,8 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
     }
     let base_i = (0..3).min_by(|&a, &b| totals[a].total_cmp(&totals[b])).expect("three");
     let lowest = totals[base_i];
-    let mut cand_bic: Vec<(f64, usize)> = (0..3).map(|c| (totals[c], best[c])).collect();
+    // (total BIC, trials better, the BIC it is measured against)
+    let mut cand_bic: Vec<(f64, usize, f64)> = (0..3).map(|c| (totals[c], best[c], lowest)).collect();
     let mut chosen = base_i;
     let mut steps = Vec::new();
     if base_i > 0 && base.shard.is_none() {
@@ -315,9 +326,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
             if options.is_empty() {
                 break;
             }
-            let parent_bics = bics(&fitted[parent], &fitted[reference])?;
-            let parent_total: f64 = parent_bics.values().sum();
-            let mut results = Vec::new();
+            let mut children = Vec::new();
             for &m in &options {
                 let mut set = current.clone();
                 set.push(m);
@@ -332,19 +341,27 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
                 o.particles = (o.particles / 4).max(8);
                 o.iterations = (o.iterations / 2).max(10);
                 let per = fit_25d(ds, &opts, &template_with(&kname, &set), &name, obs)?;
-                let f = Fitted { name: name.clone(), per };
-                let b = bics(&f, &fitted[reference])?;
-                let total: f64 = b.values().sum();
-                let better = ids.iter().filter(|id| b[*id] < parent_bics[*id]).count();
-                results.push((f, total, better, set));
+                children.push((Fitted { name: name.clone(), per }, set));
             }
+            // The step's criterion over the parent and its children.
+            let step_bics = bics(&std::iter::once(&fitted[parent]).chain(children.iter().map(|c| &c.0)).collect::<Vec<_>>())?;
+            let parent_bics = &step_bics[0];
+            let parent_total: f64 = parent_bics.values().sum();
+            let results: Vec<(Fitted, f64, usize, Vec<usize>)> = children
+                .into_iter()
+                .zip(&step_bics[1..])
+                .map(|((f, set), b)| {
+                    let better = ids.iter().filter(|id| b[*id] < parent_bics[*id]).count();
+                    (f, b.values().sum(), better, set)
+                })
+                .collect();
             let (bi, _) = results.iter().enumerate().min_by(|a, b| a.1 .1.total_cmp(&b.1 .1)).expect("options");
             let mut taken = None;
             for (i, (f, total, better, set)) in results.into_iter().enumerate() {
                 let delta = total - parent_total;
                 let accept = i == bi && delta < -(10.0 + 2.0 * n) && better >= need;
                 steps.push((f.name.clone(), delta, better, accept));
-                cand_bic.push((total, better));
+                cand_bic.push((total, better, parent_total));
                 fitted.push(f);
                 if accept {
                     taken = Some((fitted.len() - 1, set));
@@ -367,7 +384,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
     let candidates = fitted
         .iter()
         .zip(&cand_bic)
-        .map(|(f, &(total, better))| {
+        .map(|(f, &(total, better, against))| {
             let per = &f.per;
             let any = per.values().next();
             let chans: Vec<String> = any.map(|t| t.channels.keys().cloned().collect()).unwrap_or_default();
@@ -384,7 +401,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
                 name: f.name.clone(),
                 n_parameters: any.map_or(0, |t| t.k),
                 bic: total,
-                delta_bic: total - lowest,
+                delta_bic: total - against,
                 trials_best: better,
                 median_cost: median(per.values().map(|t| t.cost).collect()),
                 median_rmse_deg: chans
@@ -399,7 +416,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
         .collect();
     let out = CombinedComparison {
         dataset: ds.dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
-        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with the coupled fit's effective sample sizes, k = fitted parameters + one variance per channel; summed over the trials, the lowest of planes-apart, planar and coupled, then forward selection of lag, lag2, delay, head-weight, lumbar, neck, backrest and supports from the better 2.5D structure (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three)".into(),
+        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with common effective sample sizes (per trial those of the compared candidate with the lowest cost: of the three base structures, then of the parent and its children at each step), k = fitted parameters + one variance per channel; summed over the trials, the lowest of planes-apart, planar and coupled, then forward selection of lag, lag2, delay, head-weight, lumbar, neck, backrest and supports from the better 2.5D structure (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three)".into(),
         candidates,
         steps,
         chosen: fitted[chosen].name.clone(),

@@ -178,8 +178,14 @@ impl<const Q: usize> Chain25<Q> {
     /// The field's generalised force `Q_field(q, a)` for `a = (a_x, a_y, 0)` and gravity.
     #[inline]
     pub fn field(&self, ax: &[Axes], a_x: f64, a_y: f64) -> SVector<f64, Q> {
+        self.field_of(ax, [-a_x, -a_y, -self.gravity_mps2])
+    }
+
+    /// The generalised force of a uniform field of specific force `f` (m/s^2, vehicle axes) on
+    /// every segment's mass.
+    #[inline]
+    pub fn field_of(&self, ax: &[Axes], f: [f64; 3]) -> SVector<f64, Q> {
         let n = self.n;
-        let f = [-a_x, -a_y, -self.gravity_mps2];
         let mut q = SVector::<f64, Q>::zeros();
         for i in 0..n {
             q[i] = self.gamma[i] * dot(&f, &ax[i].ut);
@@ -499,6 +505,21 @@ impl<const Q: usize> Body25<Q> {
             rhs += self.generalised(t, tr, q, w, modes);
         }
         solve(m, rhs)
+    }
+
+    /// `M(q)^-1 Q_a`: the accelerations of the vehicle load `(a_x, a_y)` alone (no gravity,
+    /// bias, control or block), the part of the closed loop a perfect computed-torque
+    /// controller leaves uncompensated before it perceives the load.
+    #[inline]
+    pub fn load_response(&self, tr: &Trig25<Q>, a_x: f64, a_y: f64) -> SVector<f64, Q> {
+        let n = self.n();
+        let mut ax = [Axes::default(); 8];
+        for k in 0..n {
+            ax[k] = axes(tr, n, k);
+        }
+        let ax = &ax[..n];
+        let ch = &self.chain;
+        solve(ch.mass_matrix(tr, ax), ch.field_of(ax, [-a_x, -a_y, 0.0]))
     }
 
     /// Energy without vehicle acceleration: kinetic, gravitational and spring, J.

@@ -101,6 +101,10 @@ struct Rhs<'a, const Q: usize> {
     /// need no libm call: `TrigCache`'s angle-addition series).
     trig: TrigCache<Q>,
     trig_sensed: TrigCache<Q>,
+    /// The `coupled` internal model equals the plant and no block, delay or lag acts: the
+    /// closed loop is `q'' = v + M^-1 Q_a(a - a^)` (the bias and the gravity cancel), so one
+    /// mass matrix and no bias per evaluation.
+    perfect: bool,
 }
 
 #[inline]
@@ -149,6 +153,15 @@ impl<const Q: usize> Rhs<'_, Q> {
     #[inline]
     fn eval(&mut self, t: f64, a: [f64; 2], y: &Y<Q>, modes: u64) -> Y<Q> {
         let tr = trig_of(&mut self.trig, &y.q);
+        if self.perfect {
+            let a_hat = self.ctl.perceived(t, a, self.loads);
+            let mut acc = self.ctl.demand(t, &y.q, &y.w);
+            let (dx, dy) = (a[0] - a_hat[0], a[1] - a_hat[1]);
+            if dx != 0.0 || dy != 0.0 {
+                acc += self.body.load_response(&tr, dx, dy);
+            }
+            return Y { q: y.w, w: acc, x1: SVector::zeros(), x2: SVector::zeros() };
+        }
         let u = self.command_at(t, a, &tr, y);
         let (e, dx1, dx2) = match self.ctl.n_lags {
             0 => (u, SVector::zeros(), SVector::zeros()),
@@ -229,6 +242,7 @@ fn integrate<const Q: usize>(
     out_times: &[f64],
     t_stop: Option<f64>,
     opts: &SimOptions,
+    perfect: bool,
     out: &mut Out25<'_, Q>,
 ) -> (SVector<f64, Q>, SVector<f64, Q>, bool) {
     let t_start = loads.t_start();
@@ -252,6 +266,7 @@ fn integrate<const Q: usize>(
         cache_u: SVector::zeros(),
         trig: TrigCache::new(),
         trig_sensed: TrigCache::new(),
+        perfect,
     };
     let zero = SVector::<f64, Q>::zeros();
     let a0 = [loads.x.at(t_start), loads.y.at(t_start)];
@@ -279,6 +294,9 @@ fn integrate<const Q: usize>(
     record(t_start, &y, &mut oi, out);
     let mut ki = 0;
     let mut finished = true;
+    let n_el = body.elements();
+    let trig0 = Trig25::of(&body.q0);
+    let (mut at_rest, mut rest_checked_until) = (true, f64::NAN);
     'run: loop {
         while ki < stat.len() && stat[ki] <= t + 1e-12 {
             ki += 1;
@@ -297,6 +315,27 @@ fn integrate<const Q: usize>(
         let (ay0, ays) = loads.y.segment_on(t, b, &mut cy);
         let t_int = t;
         let a_at = |x: f64| [ax0 + axs * (x - t_int), ay0 + ays * (x - t_int)];
+        if at_rest {
+            // Still exactly the initial rest state: the right-hand side is affine in time on
+            // [t, b] (the inputs are linear there), so zero at both ends means the exact
+            // solution is constant and the interval is skipped. f(t) equals the previous
+            // interval's f(b-) unless the perceived load jumps at t (t = tp).
+            let z = |f: &Y<Q>| f.q.iter().chain(f.w.iter()).chain(f.x1.iter()).chain(f.x2.iter()).all(|&v| v == 0.0);
+            let at_tp = tps.iter().any(|&tp| (t - tp).abs() <= 1e-12);
+            let f0_zero = (rest_checked_until == t && !at_tp) || z(&rhs.eval(t, a_at(t), &y, modes));
+            let bl = b.next_down();
+            let consistent = (0..n_el).all(|i| {
+                let on = modes & (1 << i) != 0;
+                [t, bl].iter().all(|&x| (body.switching(i, x, &trig0, &zero) > 0.0) == on)
+            });
+            if f0_zero && consistent && z(&rhs.eval(bl, a_at(bl), &y, modes)) {
+                t = b;
+                rest_checked_until = b;
+                record(b, &y, &mut oi, out);
+                continue;
+            }
+            at_rest = false;
+        }
         'interval: loop {
             let dt = b - t;
             let n = (dt / h_max - 1e-9).ceil().max(1.0) as usize;
@@ -314,7 +353,6 @@ fn integrate<const Q: usize>(
                 };
                 let (yn, k) = step(&mut rhs, &a_at, &y, ta, hh, tb_eval, modes);
                 let mut first: Option<(f64, usize)> = None;
-                let n_el = body.elements();
                 if n_el > 0 {
                     let trn = Trig25::of(&yn.q);
                     for i in 0..n_el {
@@ -436,6 +474,9 @@ pub struct CombinedPrepared<const Q: usize> {
     pub ctl: Controller25<Q>,
     /// Whether the closed form after perception holds ([`CombinedFile::closed_form_after_perception`]).
     pub closed_form_capable: bool,
+    /// The `coupled` internal model equals the plant and no block, delay or lag acts, so that
+    /// (with the fast path allowed) the integrator uses `q'' = v + M^-1 Q_a(a - a^)`.
+    pub perfect_model: bool,
 }
 
 impl<const Q: usize> CombinedPrepared<Q> {
@@ -444,7 +485,15 @@ impl<const Q: usize> CombinedPrepared<Q> {
         let m = model.without_inert_blocks();
         let c = &m.controller;
         let sch = Schedule25::<Q>::new(&c.gains.sagittal, &c.gains.lateral, c.onset_s.unwrap_or(0.0), c.reaction_time_s.per_plane(), c.feedforward);
-        CombinedPrepared { body: Body25::new(&m), ctl: Controller25::new(&m, sch), closed_form_capable: m.closed_form_after_perception() }
+        let c = &m.controller;
+        let perfect_model = c.internal_model == crate::modelfile::combined::InternalModel::Coupled
+            && m.perfect_internal()
+            && m.passive.as_ref().is_none_or(|v| v.is_empty())
+            && m.contacts.as_ref().is_none_or(|v| v.is_empty())
+            && m.belt.is_none()
+            && c.neural_delay_s.is_none_or(|d| d == 0.0)
+            && c.activation.is_none_or(|a| a.lags().is_empty());
+        CombinedPrepared { body: Body25::new(&m), ctl: Controller25::new(&m, sch), closed_form_capable: m.closed_form_after_perception(), perfect_model }
     }
 
     /// Whether runs with `opts` take the closed form after perception.
@@ -461,10 +510,11 @@ impl<const Q: usize> CombinedPrepared<Q> {
     /// belt tension (N) too when asked.
     pub fn run(&self, sch: &Schedule25<Q>, loads: &Loads, out_times: &[f64], opts: &SimOptions, q_out: &mut [SVector<f64, Q>], tension_n: Option<&mut [f64]>) {
         let ctl = Controller25 { schedule: *sch, ..self.ctl.clone() };
+        let perfect = self.perfect_model && opts.allow_fast_path;
         if self.closed_form(opts) && tension_n.is_none() {
             let tp = sch.tp_late();
             let mut out = Out25 { q: q_out, w: None, tension_n: None };
-            let (qp, wp, ok) = integrate(&self.body, &ctl, loads, out_times, Some(tp), opts, &mut out);
+            let (qp, wp, ok) = integrate(&self.body, &ctl, loads, out_times, Some(tp), opts, perfect, &mut out);
             let first = out_times.partition_point(|&t| t < tp - 1e-12);
             if !ok {
                 q_out[first..].fill(SVector::repeat(f64::NAN));
@@ -482,7 +532,7 @@ impl<const Q: usize> CombinedPrepared<Q> {
             }
         } else {
             let mut out = Out25 { q: q_out, w: None, tension_n };
-            integrate(&self.body, &ctl, loads, out_times, None, opts, &mut out);
+            integrate(&self.body, &ctl, loads, out_times, None, opts, perfect, &mut out);
         }
     }
 
