@@ -13,20 +13,21 @@ FITS := fits/$(notdir $(DATASET))
 # The main job: let the data choose the body (forward selection over the mechanisms, see
 # docs/compare.md), then classify the occupants, build the corridors, make the default gain sets
 # and the report, all of the chosen structure. (The base model alone: `make fit`.)
-# A combined (braking and steering) series: the comparison of its three structures (planes
-# apart, the 2.5D body with the planar or the coupled controller; docs/combined.md), then the
-# population steps on the planes-apart fits (the 2.5D population steps are not built yet).
+# A combined (braking and steering) series: the comparison of its structures (planes apart, the
+# 2.5D body with the planar or the coupled controller, then the 2.5D mechanisms; docs/combined.md),
+# then the 2.5D population steps of the chosen structure: types by the torso excursion along the
+# resultant load, corridors of the four channels, 2.5D default sets, the report with both planes.
 COMBINED := $(shell grep -qs '"maneuver": *"combined"' $(DATASET)/dataset.json && echo yes)
 
 run: build
 ifeq ($(COMBINED),yes)
 	$(BIN) check $(DATASET)
 	$(BIN) compare $(DATASET) --out $(FITS)/compare
-	$(BIN) types $(DATASET) --fits $(FITS)/compare/planes-apart
+	$(BIN) types $(DATASET) --compare $(FITS)/compare
 	$(BIN) corridor $(DATASET) --out $(FITS)/corridors.csv
-	$(BIN) defaults $(DATASET) --fits $(FITS)/compare/planes-apart --out $(FITS)/defaults.json
-	$(BIN) report $(DATASET) --fits $(FITS)/compare/planes-apart --defaults $(FITS)/defaults.json --out $(FITS)/report.html
-	@echo "structures: $(FITS)/compare/compare.json; report (planes-apart fits): $(FITS)/report.html"
+	$(BIN) defaults $(DATASET) --compare $(FITS)/compare --out $(FITS)/defaults.json
+	$(BIN) report $(DATASET) --compare $(FITS)/compare --defaults $(FITS)/defaults.json --out $(FITS)/report.html
+	@echo "report (the chosen 2.5D structure, both planes): $(FITS)/report.html (numbers in $(FITS)/report.json, structures in $(FITS)/compare/compare.json)"
 else
 	$(BIN) check $(DATASET)
 	$(BIN) compare $(DATASET) --out $(FITS)/compare

@@ -4,6 +4,7 @@
 use crate::error::{Error, Result};
 use crate::fit::settings::FitOptions;
 use crate::fit::Shard;
+use std::path::{Path, PathBuf};
 
 /// The options that change a fit's numbers: window, seed and the search's effort.
 #[derive(clap::Args, Debug, Clone)]
@@ -79,4 +80,88 @@ pub fn check_window(w: f64) -> Result<f64> {
     } else {
         Err(Error::Invalid(format!("--window-s {w}; expected a positive number of seconds")))
     }
+}
+
+/// Where the 2.5D population steps of a combined series take their fits from.
+#[derive(Debug, Clone)]
+pub struct CombinedSource {
+    /// The folder of the combined fit files.
+    pub fits_dir: PathBuf,
+    /// The comparison's choice, with `--compare`.
+    pub chosen: Option<crate::compare::ChosenCombined>,
+}
+
+impl CombinedSource {
+    /// The structure's name: the comparison's choice, else the fits folder's name.
+    pub fn structure(&self) -> String {
+        match &self.chosen {
+            Some(c) => c.name.clone(),
+            None => self.fits_dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+        }
+    }
+
+    /// Settings for fits of the structure as `fits` were made: their search bounds, and the
+    /// numbers the structure frees (the comparison's mechanisms, else the fits' parameters that
+    /// are mechanisms' numbers, with the comparison's bounds).
+    pub fn settings(&self, fits: &[crate::fit::combined::CombinedFit], seed: u64) -> crate::fit::FitSettings {
+        let free = match &self.chosen {
+            Some(c) => c.free.clone(),
+            None => fits
+                .first()
+                .map(|f| {
+                    f.record
+                        .parameters
+                        .iter()
+                        .filter_map(|p| {
+                            crate::compare::combined::MECHANISMS
+                                .iter()
+                                .flat_map(|(_, fr)| fr.iter())
+                                .find(|(path, _)| *path == p.name)
+                                .map(|(path, b)| crate::fit::free::FreeParam { path: (*path).into(), bounds: *b })
+                        })
+                        .collect()
+                })
+                .unwrap_or_default(),
+        };
+        let mut s = crate::fit::FitSettings { seed, free, ..crate::fit::FitSettings::default() };
+        if let Some(f) = fits.first() {
+            s.bounds = f.record.bounds;
+        }
+        s
+    }
+}
+
+/// Whether `types`, `defaults` and `report` take the 2.5D path: a combined dataset with
+/// `--compare` of its comparison (the chosen structure's folder, unless `--fits`), or with a
+/// fits folder (`--fits`, else the default) that holds combined fit files. `None`: the planar
+/// path (another maneuver, or a combined series' planes-apart fits).
+///
+/// Errors: `--compare` of a combined comparison for a planar dataset or of a planar one for a
+/// combined dataset, a file in the fits folder that is not a combined fit (both named).
+pub fn combined_source(ds: &crate::data::Dataset, dataset: &Path, fits: Option<&Path>, compare: Option<&Path>) -> Result<Option<CombinedSource>> {
+    let combined = ds.maneuver == crate::data::Maneuver::Combined;
+    let file = |c: &Path| if c.is_dir() { c.join("compare.json") } else { c.to_path_buf() };
+    if let Some(c) = compare {
+        let chosen = crate::compare::chosen_combined(c)?;
+        return match (combined, chosen) {
+            (true, Some(ch)) => Ok(Some(CombinedSource { fits_dir: fits.map(Path::to_path_buf).unwrap_or_else(|| ch.fits_dir.clone()), chosen: Some(ch) })),
+            (false, None) => Ok(None),
+            (true, None) => Err(Error::input(crate::error::Diagnostic::new(
+                file(c),
+                "the comparison of a planar series; this dataset is combined (expected the compare.json `occufit compare` writes for it)",
+            ))),
+            (false, Some(_)) => Err(Error::input(crate::error::Diagnostic::new(
+                file(c),
+                format!("the comparison of a combined series; this dataset's maneuver is {}", ds.maneuver.as_str()),
+            ))),
+        };
+    }
+    if !combined {
+        return Ok(None);
+    }
+    let dir = fits.map(Path::to_path_buf).unwrap_or_else(|| crate::fit::default_fits_dir(dataset));
+    if dir.is_dir() && !crate::fit::combined::read_fits(ds, &dir)?.is_empty() {
+        return Ok(Some(CombinedSource { fits_dir: dir, chosen: None }));
+    }
+    Ok(None)
 }

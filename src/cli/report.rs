@@ -5,6 +5,7 @@
 use crate::error::Result;
 use crate::fit::default_fits_dir;
 use crate::population::types::RepresentativeBounds;
+use crate::report::combined::CombinedReportOptions;
 use crate::report::html::{write_report, ReportOptions};
 use std::path::PathBuf;
 
@@ -39,15 +40,52 @@ pub struct Args {
 /// Errors: the dataset's input errors, failures of the fits and default sets, and I/O errors.
 pub fn run(args: Args) -> Result<()> {
     let (data, out, json) = write(&args, &super::progress::Stderr::new(args.quiet))?;
-    eprintln!("report of {} trials written to {} (numbers in {})", data.trials.len(), out.display(), json.display());
+    eprintln!("report of {} trials written to {} (numbers in {})", data.trial_count(), out.display(), json.display());
     Ok(())
 }
 
+/// The numbers of a report: planar, or a combined series' 2.5D one.
+#[derive(Debug, Clone, serde::Serialize)]
+#[serde(untagged)]
+pub enum Written {
+    /// Per plane (planar maneuvers, a combined series' planes-apart fits).
+    Planar(Box<crate::report::html::ReportData>),
+    /// The 2.5D report of a combined series.
+    Combined(Box<crate::report::combined::CombinedReportData>),
+}
+
+impl Written {
+    /// The number of fitted trials reported.
+    pub fn trial_count(&self) -> usize {
+        match self {
+            Written::Planar(d) => d.trials.len(),
+            Written::Combined(d) => d.trials.len(),
+        }
+    }
+}
+
 /// Write the report's HTML and JSON files; returns its numbers, the HTML file and the JSON file.
-/// The Python module's `report` calls this too.
+/// The Python module's `report` calls this too. A combined series with 2.5D fits (`--compare`
+/// of its comparison, or `--fits` of combined fit files) gets the 2.5D report
+/// (`report::combined`).
 ///
 /// Errors: those of [`run`].
-pub fn write(args: &Args, obs: &dyn crate::observe::Observer) -> Result<(crate::report::html::ReportData, PathBuf, PathBuf)> {
+pub fn write(args: &Args, obs: &dyn crate::observe::Observer) -> Result<(Written, PathBuf, PathBuf)> {
+    let ds = crate::data::load_dataset(&args.dataset)?;
+    if let Some(src) = super::flags::combined_source(&ds, &args.dataset, args.fits.as_deref(), args.compare.as_deref())? {
+        let fits = crate::population::combined::load_combined_fits(&ds, &src.fits_dir)?;
+        let out = args.out.clone().unwrap_or_else(|| src.fits_dir.join("report.html"));
+        let opts = CombinedReportOptions {
+            fits_dir: src.fits_dir.clone(),
+            structure: src.structure(),
+            defaults: args.defaults.clone(),
+            bounds: args.bounds,
+            settings: src.settings(&fits, 0),
+            comparison: src.chosen.map(|c| c.comparison),
+        };
+        let (data, json) = crate::report::combined::write_report(&args.dataset, &opts, &out, obs)?;
+        return Ok((Written::Combined(Box::new(data)), out, json));
+    }
     let chosen_fits = match &args.compare {
         Some(dir) => Some(crate::compare::chosen_structure(dir)?.0),
         None => None,
@@ -56,5 +94,5 @@ pub fn write(args: &Args, obs: &dyn crate::observe::Observer) -> Result<(crate::
     let out = args.out.clone().unwrap_or_else(|| fits_dir.join("report.html"));
     let opts = ReportOptions { fits_dir, defaults: args.defaults.clone(), bounds: args.bounds, compare: args.compare.clone() };
     let (data, json) = write_report(&args.dataset, &opts, &out, obs)?;
-    Ok((data, out, json))
+    Ok((Written::Planar(Box::new(data)), out, json))
 }

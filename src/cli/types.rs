@@ -1,6 +1,8 @@
 //! `occufit types <dataset> [--fits DIR] [--json] [--bounds extremes|quantile] [--window-s W]`:
 //! each trial's torso peak in the load direction, its type by tertile, and the representatives
-//! (rules in `population::types`).
+//! (rules in `population::types`). A combined series with 2.5D fits (`--compare` of its
+//! comparison, or `--fits` of combined fit files) gets one classification by the torso
+//! excursion along the resultant load (`population::combined`).
 
 use crate::error::Result;
 use crate::fit::default_fits_dir;
@@ -46,6 +48,15 @@ pub fn run(args: Args) -> Result<()> {
 pub fn classify(args: &Args, obs: &dyn crate::observe::Observer) -> Result<(String, String)> {
     let ds = crate::data::load_dataset(&args.dataset)?;
     let window = super::flags::check_window(args.window_s.unwrap_or(ds.maneuver.default_window_s()))?;
+    if let Some(src) = super::flags::combined_source(&ds, &args.dataset, args.fits.as_deref(), args.compare.as_deref())? {
+        // The 2.5D fits of a combined series: one classification by the torso excursion along
+        // the load direction (`population::combined`).
+        let fits = crate::population::combined::load_combined_fits(&ds, &src.fits_dir)?;
+        let types = crate::population::combined::combined_types(&ds, window, &crate::population::combined::fit_windows(&fits), args.bounds)?;
+        let mut s = serde_json::to_string_pretty(&types).map_err(|e| crate::error::Error::Invalid(e.to_string()))?;
+        s.push('\n');
+        return Ok((crate::population::combined::table_text(&types), s));
+    }
     let dir = match (&args.fits, &args.compare) {
         (Some(f), _) => f.clone(),
         (None, Some(c)) => crate::compare::chosen_structure(c)?.0,

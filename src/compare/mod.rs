@@ -349,6 +349,64 @@ pub fn chosen_structure(dir: &Path) -> Result<(PathBuf, ModelFile, PathBuf)> {
     Ok((fits, template, tpath))
 }
 
+/// The structure a comparison of a combined series chose ([`combined::run`]).
+#[derive(Debug, Clone)]
+pub struct ChosenCombined {
+    /// Its name (`coupled`, `coupled+lumbar`, ...).
+    pub name: String,
+    /// Its fits folder (`<dir>/<name>/`, one combined fit file per trial).
+    pub fits_dir: PathBuf,
+    /// The numbers its mechanisms free, with their search bounds (as the comparison fitted them).
+    pub free: Vec<crate::fit::free::FreeParam>,
+    /// The whole comparison (`compare.json`).
+    pub comparison: combined::CombinedComparison,
+}
+
+/// The structure the comparison of a combined series in `dir` (its folder or its
+/// `compare.json`) chose: `Ok(None)` when the file is the comparison of a planar series.
+///
+/// Errors: no readable `compare.json`; one that is neither comparison (message naming the
+/// file); a chosen structure `planes-apart` (its fits are planar: the 2.5D population steps
+/// need a 2.5D structure).
+pub fn chosen_combined(dir: &Path) -> Result<Option<ChosenCombined>> {
+    let file = if dir.is_dir() { dir.join("compare.json") } else { dir.to_path_buf() };
+    let text = std::fs::read_to_string(&file).map_err(|e| Error::io(&file, e))?;
+    let comparison: combined::CombinedComparison = match serde_json::from_str(&text) {
+        Ok(c) => c,
+        Err(e) => {
+            if serde_json::from_str::<CompareFile>(&text).is_ok() {
+                return Ok(None);
+            }
+            return Err(Error::input(
+                crate::error::Diagnostic::new(&file, format!("{e}; expected the compare.json that `occufit compare` writes")).at(e.line(), e.column()),
+            ));
+        }
+    };
+    if comparison.chosen == combined::CANDIDATES[0] {
+        return Err(Error::input(
+            crate::error::Diagnostic::new(&file, "the comparison chose `planes-apart` (planar fits); the 2.5D population steps need a 2.5D structure: give --fits of the planes-apart folder for the planar steps").field("chosen"),
+        ));
+    }
+    let base = file.parent().map(Path::to_path_buf).unwrap_or_default();
+    let free = comparison
+        .chosen
+        .split('+')
+        .skip(1)
+        .map(|m| {
+            combined::MECHANISMS.iter().find(|(n, _)| *n == m).map(|(_, f)| f).ok_or_else(|| {
+                Error::input(
+                    crate::error::Diagnostic::new(&file, format!("the chosen structure `{}` names an unknown mechanism `{m}`", comparison.chosen))
+                        .field("chosen"),
+                )
+            })
+        })
+        .collect::<Result<Vec<_>>>()?
+        .into_iter()
+        .flat_map(|f| f.iter().map(|(p, b)| crate::fit::free::FreeParam { path: (*p).into(), bounds: *b }))
+        .collect();
+    Ok(Some(ChosenCombined { name: comparison.chosen.clone(), fits_dir: base.join(&comparison.chosen), free, comparison }))
+}
+
 /// Mechanisms not offered: (name, reason).
 pub type Skipped = Vec<(String, String)>;
 

@@ -146,16 +146,17 @@ pub struct RepresentativePulse {
     pub a_h_mps2: Vec<f64>,
 }
 
-/// One default gain set.
+/// One default gain set (`P`: the plane tag of its model, [`Plane`] or, for a 2.5D set,
+/// `CombinedTag`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DefaultSet {
+pub struct DefaultSet<P = Plane> {
     /// The occupant type the set stands for (serialised as `type`).
     #[serde(rename = "type")]
     pub kind: OccupantType,
     /// `corridor-fit`, `fit-summary` or `fit-medoid`.
     pub method: String,
     /// The plane of the set's model.
-    pub plane: Plane,
+    pub plane: P,
     /// A model file (`occufit simulate --model` accepts it); `controller.onset_s` is left out so
     /// that the onset is detected from whatever pulse it is given.
     pub model: serde_json::Value,
@@ -211,7 +212,7 @@ pub struct DefaultsFile {
     pub occufit_version: String,
 }
 
-impl DefaultSet {
+impl DefaultSet<Plane> {
     /// The set's model, validated.
     pub fn model_file(&self, path: &Path) -> Result<ModelFile> {
         let text = serde_json::to_string(&self.model).map_err(|e| Error::Invalid(e.to_string()))?;
@@ -222,31 +223,42 @@ impl DefaultSet {
 impl DefaultsFile {
     /// Read a defaults file; every set's model is validated.
     pub fn load(path: &Path) -> Result<DefaultsFile> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let de = &mut serde_json::Deserializer::from_str(&text);
-        let f: DefaultsFile = serde_path_to_error::deserialize(de).map_err(|e| {
-            let field = e.path().to_string();
-            let inner = e.into_inner();
-            let mut d = Diagnostic::new(path, format!("{inner}; expected a defaults file written by `occufit defaults`"));
-            if inner.line() > 0 {
-                d = d.at(inner.line(), inner.column());
-            }
-            Error::input(d.field(field))
-        })?;
+        let f: DefaultsFile = read_defaults_json(path)?;
         for (i, s) in f.sets.iter().enumerate() {
-            s.model_file(path).map_err(|e| match e {
-                Error::Input(ds) => Error::Input(
-                    ds.into_iter()
-                        .map(|d| {
-                            let fld = d.field.clone().map(|x| format!("sets[{i}].model.{x}")).unwrap_or(format!("sets[{i}].model"));
-                            Diagnostic { line: None, column: None, field: Some(fld), ..d }
-                        })
-                        .collect(),
-                ),
-                o => o,
-            })?;
+            s.model_file(path).map_err(|e| in_set_model(e, i))?;
         }
         Ok(f)
+    }
+}
+
+/// Read a JSON file written by `occufit defaults` into `T`; a mismatch names the file, the field
+/// and the line and column.
+pub fn read_defaults_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let de = &mut serde_json::Deserializer::from_str(&text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let field = e.path().to_string();
+        let inner = e.into_inner();
+        let mut d = Diagnostic::new(path, format!("{inner}; expected a defaults file written by `occufit defaults`"));
+        if inner.line() > 0 {
+            d = d.at(inner.line(), inner.column());
+        }
+        Error::input(d.field(field))
+    })
+}
+
+/// Rename the located errors of `sets[i].model` so that they name the set's field.
+pub fn in_set_model(e: Error, i: usize) -> Error {
+    match e {
+        Error::Input(ds) => Error::Input(
+            ds.into_iter()
+                .map(|d| {
+                    let fld = d.field.clone().map(|x| format!("sets[{i}].model.{x}")).unwrap_or(format!("sets[{i}].model"));
+                    Diagnostic { line: None, column: None, field: Some(fld), ..d }
+                })
+                .collect(),
+        ),
+        o => o,
     }
 }
 
@@ -321,7 +333,101 @@ pub fn target_probability(kind: OccupantType, d: f64) -> f64 {
     }
 }
 
-fn suffix(p: f64) -> &'static str {
+/// Every set of `specs` made by `make` (kind, method, the set) in parallel, in order; a
+/// `fit-summary` set whose model gives no motion under the representative pulse is left out
+/// with a warning (`label`: the plane, or `combined`).
+///
+/// Errors: the first failing set that is not a fit summary.
+pub fn rated_sets<S: Send, P: Send>(
+    specs: Vec<S>,
+    label: &str,
+    obs: &dyn Observer,
+    make: impl Fn(S) -> (OccupantType, &'static str, Result<DefaultSet<P>>) + Sync + Send,
+) -> Result<Vec<DefaultSet<P>>> {
+    specs
+        .into_par_iter()
+        .map(|s| match make(s) {
+            // The median parameters of correlated fits can make a model whose contact chatters
+            // under the representative pulse: that set is left out, said so.
+            (kind, "fit-summary", Err(e)) => {
+                obs.warning(&format!("{} ({label}) fit summary left out: its model under the representative pulse: {e}", kind.as_str()));
+                Ok(None)
+            }
+            (_, _, other) => other.map(Some),
+        })
+        .collect::<Result<Vec<_>>>()
+        .map(|v| v.into_iter().flatten().collect())
+}
+
+/// Default sets or the error that stopped them.
+pub type SetsResult<P> = Result<Vec<DefaultSet<P>>>;
+
+/// The corridor fits and the member sets (as `rayon::join` gives them) in the file's order:
+/// per type the corridor fit, then the fit summary and the medoid; `obs` is told the step is
+/// done.
+///
+/// Errors: either side's.
+pub fn by_type<P>(joined: (SetsResult<P>, SetsResult<P>), obs: &dyn Observer) -> SetsResult<P> {
+    let (corridor, mut members) = (joined.0?, joined.1?);
+    obs.finish();
+    let mut sets = Vec::new();
+    for c in corridor {
+        let kind = c.kind;
+        sets.push(c);
+        sets.extend(members.extract_if(.., |m| m.kind == kind));
+    }
+    Ok(sets)
+}
+
+/// The `fit` block of a `fit-summary` set.
+pub fn summary_block(dataset: &str, kind: OccupantType, ids: &[String], params: &[ParameterSummary]) -> serde_json::Value {
+    serde_json::json!({
+        "method": "fit-summary",
+        "summary": "median of ln(value) over the individual fits of the type, exp'd; q25/q75 likewise; iqr_ln = q75 - q25 of ln(value) (for linearly searched free parameters: median, quartiles and q75 - q25 on the linear scale)",
+        "dataset": dataset,
+        "type": kind.as_str(),
+        "trials": ids,
+        "parameters": params,
+    })
+}
+
+/// The `fit` block of a `fit-medoid` set: member `i` of `ids` chosen at distance `d`.
+pub fn medoid_block(dataset: &str, kind: OccupantType, ids: &[String], i: usize, d: f64, distances: &[f64]) -> serde_json::Value {
+    serde_json::json!({
+        "method": "fit-medoid",
+        "selection": MEDOID_RULE,
+        "dataset": dataset,
+        "type": kind.as_str(),
+        "trial": ids[i],
+        "distance": d,
+        "candidates": ids.iter().zip(distances).map(|(id, d)| serde_json::json!({"trial": id, "distance": d.is_finite().then_some(*d)})).collect::<Vec<_>>(),
+    })
+}
+
+/// The member with the smallest finite distance (the earlier on a tie) and that distance.
+pub fn medoid(distances: &[f64]) -> Option<(usize, f64)> {
+    let mut best: Option<(usize, f64)> = None;
+    for (i, &d) in distances.iter().enumerate() {
+        if d.is_finite() && best.is_none_or(|(_, b)| d < b) {
+            best = Some((i, d));
+        }
+    }
+    best
+}
+
+/// Per parameter of `layout`, the summary of the members' values (`member_values[m][i]`):
+/// in ln space, linearly for linearly searched free parameters.
+pub fn summarize_members(layout: &ParamLayout, member_values: &[Vec<f64>]) -> Result<Vec<ParameterSummary>> {
+    let mut params = Vec::new();
+    for (i, name) in layout.names().iter().enumerate() {
+        let vals: Vec<f64> = member_values.iter().map(|v| v[i]).collect();
+        params.push(if layout.kind(i) == crate::fit::layout::ParamKind::FreeLinear { summarize_linear(name, &vals)? } else { summarize_ln(name, &vals)? });
+    }
+    Ok(params)
+}
+
+/// The corridor column suffix of probability `p` (`p16`, `p50`, `p84`).
+pub fn suffix(p: f64) -> &'static str {
     if p == 0.84 {
         "p84"
     } else if p == 0.16 {
@@ -416,40 +522,20 @@ impl PlaneBasis {
         })
     }
 
-    /// Indices of `time_s` inside the window `[0, window_s]`.
-    fn window_idx(&self) -> std::ops::Range<usize> {
-        preprocess::window_range(&self.time_s, 0.0, self.window_s)
+    /// The corridor curves the plane's sets are rated against.
+    pub fn curves(&self) -> TargetCurves<'_> {
+        TargetCurves { time_s: &self.time_s, corridors: &self.corridors, window_s: self.window_s }
     }
 
     /// A synthetic trial whose angle channels are the corridor curves at probability `p` and whose
     /// acceleration is the representative pulse; onset given at 0.
     pub fn synthetic_trial(&self, ds: &Dataset, id: &str, p: f64) -> Trial {
-        let angles = self
-            .corridors
-            .iter()
-            .map(|c| {
-                let (segment, plane) = crate::data::trial::parse_angle_column(&c.channel).unwrap_or((c.channel.clone(), self.plane));
-                AngleChannel { name: c.channel.clone(), segment, plane, values_deg: corridor_curve(c, p) }
-            })
-            .collect();
         let a = self.pulse.a_h_mps2.clone();
         let (ax, ay) = match self.plane {
             Plane::Sagittal => (Some(a), None),
             Plane::Lateral => (None, Some(a.iter().map(|x| -x).collect())),
         };
-        Trial {
-            id: id.into(),
-            file: ds.dir.join(format!("<{id}>")),
-            subject: Default::default(),
-            awareness: None,
-            repetition: None,
-            onset_given_s: Some(0.0),
-            time_s: self.time_s.clone(),
-            accel_x_mps2: ax,
-            accel_y_mps2: ay,
-            angles,
-            belt_force_kn: None,
-        }
+        synthetic_trial(ds, id, self.curves(), &vec![p; self.corridors.len()], (ax, ay), self.plane)
     }
 
     /// Simulate `model` (its onset replaced by 0) under the representative pulse.
@@ -460,14 +546,71 @@ impl PlaneBasis {
         Ok(Response { time_s: tr.time_s, channels: tr.columns.into_iter().zip(tr.angles_deg).collect() })
     }
 
-    /// The distance of [`MEDOID_RULE`] between a response and the corridor curve `p` over the
-    /// window: the mean over the channels of the RMS difference (samples where the curve is
-    /// known) divided by the curve's largest |value|; channels without a known sample or with a
-    /// zero curve left out (NaN when none is left).
+    /// [`TargetCurves::distance`] with the corridor curve `p` in every channel.
     pub fn distance_to_target(&self, resp: &Response, p: f64) -> Result<f64> {
+        self.curves().distance(resp, &vec![p; self.corridors.len()])
+    }
+
+    /// [`TargetCurves::rate`] with the corridor curve `p` in every channel.
+    pub fn rate(&self, resp: &Response, p: f64) -> Result<SetRatings> {
+        self.curves().rate(resp, &vec![p; self.corridors.len()])
+    }
+}
+
+/// A synthetic trial on `curves`' time base whose angle channels are its corridor curves at
+/// `probs` (one per channel; a channel name without a plane taken in `plane`) and whose
+/// accelerations are `accel` (`a_x`, `a_y`); onset given at 0.
+pub fn synthetic_trial(ds: &Dataset, id: &str, curves: TargetCurves<'_>, probs: &[f64], accel: (Option<Vec<f64>>, Option<Vec<f64>>), plane: Plane) -> Trial {
+    let angles = curves
+        .corridors
+        .iter()
+        .zip(probs)
+        .map(|(c, &p)| {
+            let (segment, plane) = crate::data::trial::parse_angle_column(&c.channel).unwrap_or((c.channel.clone(), plane));
+            AngleChannel { name: c.channel.clone(), segment, plane, values_deg: corridor_curve(c, p) }
+        })
+        .collect();
+    Trial {
+        id: id.into(),
+        file: ds.dir.join(format!("<{id}>")),
+        subject: Default::default(),
+        awareness: None,
+        repetition: None,
+        onset_given_s: Some(0.0),
+        time_s: curves.time_s.to_vec(),
+        accel_x_mps2: accel.0,
+        accel_y_mps2: accel.1,
+        angles,
+        belt_force_kn: None,
+    }
+}
+
+/// Corridors of some channels on one time base from onset, and the window the sets are rated
+/// over: what a default set of either kind (planar, 2.5D) is rated against.
+#[derive(Debug, Clone, Copy)]
+pub struct TargetCurves<'a> {
+    /// Time from onset, s.
+    pub time_s: &'a [f64],
+    /// One corridor per channel on `time_s`.
+    pub corridors: &'a [ChannelCorridor],
+    /// Window after onset, s.
+    pub window_s: f64,
+}
+
+impl TargetCurves<'_> {
+    /// Indices of `time_s` inside the window `[0, window_s]`.
+    fn window_idx(&self) -> std::ops::Range<usize> {
+        preprocess::window_range(self.time_s, 0.0, self.window_s)
+    }
+
+    /// The distance of [`MEDOID_RULE`] between a response and the corridor curves `probs` (one
+    /// probability per channel) over the window: the mean over the channels of the RMS
+    /// difference (samples where the curve is known) divided by the curve's largest |value|;
+    /// channels without a known sample or with a zero curve left out (NaN when none is left).
+    pub fn distance(&self, resp: &Response, probs: &[f64]) -> Result<f64> {
         let r = self.window_idx();
         let (mut sum, mut n) = (0.0, 0usize);
-        for c in &self.corridors {
+        for (c, &p) in self.corridors.iter().zip(probs) {
             let y = resp.channels.get(&c.channel).ok_or_else(|| Error::Invalid(format!("the response has no channel `{}`", c.channel)))?;
             let target = corridor_curve(c, p);
             let (mut sq, mut k, mut peak) = (0.0, 0usize, 0.0f64);
@@ -486,14 +629,16 @@ impl PlaneBasis {
         Ok(if n > 0 { sum / n as f64 } else { f64::NAN })
     }
 
-    /// ISO/TS 18571 ratings against the corridor curve `p` and the inside-band fractions.
-    pub fn rate(&self, resp: &Response, p: f64) -> Result<SetRatings> {
+    /// ISO/TS 18571 ratings against the corridor curves `probs` (one probability per channel)
+    /// and the inside-band fractions.
+    pub fn rate(&self, resp: &Response, probs: &[f64]) -> Result<SetRatings> {
         let r = self.window_idx();
         // Per channel (in parallel, each a 10 kHz rating): the rating and the inside-band counts.
         let per_channel = self
             .corridors
             .par_iter()
-            .map(|c| {
+            .zip(probs)
+            .map(|(c, &p)| {
                 let y = resp.channels.get(&c.channel).ok_or_else(|| Error::Invalid(format!("the response has no channel `{}`", c.channel)))?;
                 let target = corridor_curve(c, p);
                 let (mut tt, mut ty, mut cy) = (Vec::new(), Vec::new(), Vec::new());
@@ -659,15 +804,7 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                 let names: Vec<String> = template.segments.iter().map(|s| s.name.clone()).collect();
                 let layout = ParamLayout::with_free(&names, if opts.structure.is_some() { &opts.settings.free } else { &[] });
                 let member_values: Vec<Vec<f64>> = members.iter().map(|f| layout.pack_model(&f.model)).collect();
-                let mut params = Vec::new();
-                for (i, name) in layout.names().iter().enumerate() {
-                    let vals: Vec<f64> = member_values.iter().map(|v| v[i]).collect();
-                    params.push(if layout.kind(i) == crate::fit::layout::ParamKind::FreeLinear {
-                        summarize_linear(name, &vals)?
-                    } else {
-                        summarize_ln(name, &vals)?
-                    });
-                }
+                let params = summarize_members(&layout, &member_values)?;
                 // The sets' structure with the given values of the layout's parameters.
                 let model_with = |values: &[f64], what: &str| -> Result<ModelFile> {
                     let mut model = if layout.has_free() {
@@ -682,14 +819,7 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                 let values: Vec<f64> = params.iter().map(|p| p.value).collect();
                 let mut model = model_with(&values, "median")?;
                 let ids: Vec<String> = members.iter().map(|f| f.record.trial_id.clone()).collect();
-                model.fit = Some(serde_json::json!({
-                    "method": "fit-summary",
-                    "summary": "median of ln(value) over the individual fits of the type, exp'd; q25/q75 likewise; iqr_ln = q75 - q25 of ln(value) (for linearly searched free parameters: median, quartiles and q75 - q25 on the linear scale)",
-                    "dataset": ds.name,
-                    "type": kind.as_str(),
-                    "trials": ids,
-                    "parameters": params,
-                }));
+                model.fit = Some(summary_block(&ds.name, kind, &ids, &params));
                 specs.push(SetSpec { kind, method: "fit-summary", model, p, trials: ids.clone(), parameters: params });
                 // The type's most representative volunteer ([`MEDOID_RULE`]), the members in parallel.
                 let distances = member_values
@@ -704,61 +834,23 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                         }
                     })
                     .collect::<Result<Vec<f64>>>()?;
-                let mut best: Option<(usize, f64)> = None;
-                for (i, &d) in distances.iter().enumerate() {
-                    if d.is_finite() && best.is_none_or(|(_, b)| d < b) {
-                        best = Some((i, d));
-                    }
-                }
-                if let Some((i, d)) = best {
+                if let Some((i, d)) = medoid(&distances) {
                     let mut model = model_with(&member_values[i], "member fit's")?;
-                    model.fit = Some(serde_json::json!({
-                        "method": "fit-medoid",
-                        "selection": MEDOID_RULE,
-                        "dataset": ds.name,
-                        "type": kind.as_str(),
-                        "trial": ids[i],
-                        "distance": d,
-                        "candidates": ids.iter().zip(&distances).map(|(id, d)| serde_json::json!({"trial": id, "distance": d.is_finite().then_some(*d)})).collect::<Vec<_>>(),
-                    }));
+                    model.fit = Some(medoid_block(&ds.name, kind, &ids, i, d, &distances));
                     specs.push(SetSpec { kind, method: "fit-medoid", model, p, trials: vec![ids[i].clone()], parameters: Vec::new() });
                 }
             }
             // Every set simulated once under the representative pulse and rated, in parallel
             // (results in the order above).
-            specs
-                .into_par_iter()
-                .map(|s| {
-                    let set = basis.default_set(s.kind, s.method, plane, &s.model, s.p, s.trials, s.parameters);
-                    if s.method == "fit-summary" {
-                        obs.item_done(&format!("{} ({}) fit summary and medoid done", s.kind.as_str(), plane.as_str()));
-                    }
-                    match set {
-                        // The median parameters of correlated fits can make a model whose contact
-                        // chatters under the representative pulse: that set is left out, said so.
-                        Err(e) if s.method == "fit-summary" => {
-                            obs.warning(&format!(
-                                "{} ({}) fit summary left out: its model under the representative pulse: {e}",
-                                s.kind.as_str(),
-                                plane.as_str()
-                            ));
-                            Ok(None)
-                        }
-                        other => other.map(Some),
-                    }
-                })
-                .collect::<Result<Vec<_>>>()
-                .map(|v| v.into_iter().flatten().collect())
+            rated_sets(specs, plane.as_str(), obs, |s| {
+                let set = basis.default_set(s.kind, s.method, plane, &s.model, s.p, s.trials, s.parameters);
+                if s.method == "fit-summary" {
+                    obs.item_done(&format!("{} ({}) fit summary and medoid done", s.kind.as_str(), plane.as_str()));
+                }
+                (s.kind, s.method, set)
+            })
         };
-        let (corridor, members) = rayon::join(corridor_sets, member_sets);
-        let (corridor, mut members) = (corridor?, members?);
-        obs.finish();
-        // Per type: the corridor fit, then the fit summary and the medoid.
-        for c in corridor {
-            let kind = c.kind;
-            sets.push(c);
-            sets.extend(members.extract_if(.., |m| m.kind == kind));
-        }
+        sets.extend(by_type(rayon::join(corridor_sets, member_sets), obs)?);
         all_types.push(PlaneTypes { plane, load_direction: basis.load_direction, types });
     }
     Ok(DefaultsFile {

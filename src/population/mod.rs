@@ -2,6 +2,7 @@
 //! after ARCGen ([`arcgen`]).
 
 pub mod arcgen;
+pub mod combined;
 pub mod corridor;
 pub mod defaults;
 pub mod types;

@@ -293,26 +293,53 @@ pub fn sampling_interval_s(ds: &Dataset) -> Result<f64> {
     Ok(dts[dts.len() / 2])
 }
 
-/// One channel of every trial on onset-relative time (plane's onset).
-pub fn aligned_channel(ds: &Dataset, plane: Plane, channel: &str) -> Result<Vec<(String, Series)>> {
+/// The onset a trial's population series are aligned at: in a combined dataset the onset of
+/// `combined.md` (the given `onset_s`, else `model.md`'s rule on `max(|a_x|, |a_y|)`, as the 2.5D
+/// fit takes it) for every channel, else the plane's onset ([`onset`]).
+pub fn trial_onset(ds: &Dataset, trial: &Trial, plane: Plane) -> Result<f64> {
+    if ds.maneuver == crate::data::Maneuver::Combined {
+        combined_onset(trial).map(|o| o.0)
+    } else {
+        onset(trial, plane)
+    }
+}
+
+/// The onset of a combined trial (`combined.md`): the given `onset_s`, else detected on
+/// `max(|a_x|, |a_y|)`; a located error when there is none.
+pub fn combined_onset(trial: &Trial) -> Result<(f64, crate::data::OnsetSource)> {
+    if let Some(t) = trial.onset_given_s {
+        return Ok((t, crate::data::OnsetSource::Given));
+    }
+    let loads = crate::fit::combined::loads_of(trial)?;
+    loads.detect_onset().map(|t| (t, crate::data::OnsetSource::Detected)).ok_or_else(|| {
+        Error::input(Diagnostic::new(
+            &trial.file,
+            "no maneuver onset: max(|a_x|, |a_y|) never stays at or above 0.05 g for 20 ms; give onset_s in dataset.json",
+        ))
+    })
+}
+
+/// Per trial that `values` gives a series for, that series on onset-relative time
+/// ([`trial_onset`] in `plane`).
+pub fn aligned(ds: &Dataset, plane: Plane, values: &dyn Fn(&Trial) -> Option<Vec<Option<f64>>>) -> Result<Vec<(String, Series)>> {
     let mut v = Vec::new();
     for t in &ds.trials {
-        let Some(ch) = t.angles.iter().find(|c| c.name == channel && c.plane == plane) else { continue };
-        let t0 = onset(t, plane)?;
-        v.push((t.id.clone(), Series { time_s: t.time_s.iter().map(|x| x - t0).collect(), values: ch.values_deg.clone() }));
+        let Some(vals) = values(t) else { continue };
+        let t0 = trial_onset(ds, t, plane)?;
+        v.push((t.id.clone(), Series { time_s: t.time_s.iter().map(|x| x - t0).collect(), values: vals }));
     }
     Ok(v)
 }
 
-/// The in-plane acceleration `a_h` (m/s^2) of every trial on onset-relative time.
+/// One channel of every trial on onset-relative time ([`trial_onset`]).
+pub fn aligned_channel(ds: &Dataset, plane: Plane, channel: &str) -> Result<Vec<(String, Series)>> {
+    aligned(ds, plane, &|t| t.angles.iter().find(|c| c.name == channel && c.plane == plane).map(|c| c.values_deg.clone()))
+}
+
+/// The in-plane acceleration `a_h` (m/s^2) of every trial on onset-relative time
+/// ([`trial_onset`]).
 pub fn aligned_accel(ds: &Dataset, plane: Plane) -> Result<Vec<(String, Series)>> {
-    let mut v = Vec::new();
-    for t in &ds.trials {
-        let Some(a) = t.accel_h_mps2(plane) else { continue };
-        let t0 = onset(t, plane)?;
-        v.push((t.id.clone(), Series { time_s: t.time_s.iter().map(|x| x - t0).collect(), values: a.into_iter().map(Some).collect() }));
-    }
-    Ok(v)
+    aligned(ds, plane, &|t| t.accel_h_mps2(plane).map(|a| a.into_iter().map(Some).collect()))
 }
 
 /// Every angle channel of the dataset's planes, in order of first appearance: (name, plane).
@@ -384,18 +411,22 @@ pub fn table_text(types: &Types, plane: Plane) -> String {
         let rep = OccupantType::ALL.iter().find(|k| types.representatives.get(**k) == t.id).map(|k| format!("  (representative {k})")).unwrap_or_default();
         s.push_str(&format!("{:<12} {:>16.2} {:>12.3}  {}{}\n", t.id, t.peak_torso_deg, t.peak_time_s, t.kind, rep));
     }
-    let count = |k| types.trials.iter().filter(|t| t.kind == k).count();
-    s.push_str(&format!(
-        "\n{} plane: {} slack, {} average, {} tense; representatives: slack {}, average {}, tense {}\n",
-        plane.as_str(),
+    s.push_str(&counts_line(&format!("{} plane", plane.as_str()), &types.trials.iter().map(|t| t.kind).collect::<Vec<_>>(), &types.representatives));
+    s
+}
+
+/// The last line of a types table: `<label>: n slack, n average, n tense; representatives: ...`.
+pub fn counts_line(label: &str, kinds: &[OccupantType], reps: &Representatives) -> String {
+    let count = |k| kinds.iter().filter(|x| **x == k).count();
+    format!(
+        "\n{label}: {} slack, {} average, {} tense; representatives: slack {}, average {}, tense {}\n",
         count(OccupantType::Slack),
         count(OccupantType::Average),
         count(OccupantType::Tense),
-        types.representatives.slack,
-        types.representatives.average,
-        types.representatives.tense
-    ));
-    s
+        reps.slack,
+        reps.average,
+        reps.tense
+    )
 }
 
 #[cfg(test)]

@@ -46,13 +46,14 @@ pub struct ReportOptions {
     pub compare: Option<PathBuf>,
 }
 
-/// One fitted trial as the report shows it.
+/// One fitted trial as the report shows it (`P`: the fit's plane, or `CombinedTag` for a 2.5D
+/// fit; `R`: its reaction time, s, or both planes' `[sagittal, lateral]`).
 #[derive(Debug, Clone, Serialize)]
-pub struct TrialReport {
+pub struct TrialReport<P = Plane, R = f64> {
     /// Trial id.
     pub id: String,
     /// Plane of the fit.
-    pub plane: Plane,
+    pub plane: P,
     /// The fit file the numbers come from.
     pub fit_file: String,
     /// The trial's occupant type in this plane, when the classification has it (serialised as
@@ -68,35 +69,41 @@ pub struct TrialReport {
     /// Fit window after onset, s.
     pub window_s: f64,
     /// Fitted reaction time `Tr`, s.
-    pub reaction_time_s: f64,
+    pub reaction_time_s: R,
     /// Every fitted parameter with its 95 % interval and identifiability.
     pub parameters: Vec<ParameterReport>,
     /// Goodness of fit per angle channel (RMSE, peak and time-to-peak errors).
     pub channels: Vec<ChannelFit>,
     /// Fitted (comparison) against measured (reference) per channel over the fit window.
     pub iso18571: BTreeMap<String, Rating>,
+    /// The traces of every rated channel.
     #[serde(skip)]
-    traces: Vec<TraceChannel>,
+    pub traces: Vec<TraceChannel>,
 }
 
+/// One channel's measured and fitted traces on time from onset.
 #[derive(Debug, Clone)]
-struct TraceChannel {
-    /// Time from onset.
-    time_s: Vec<f64>,
-    measured: Vec<Option<f64>>,
-    fitted: Vec<f64>,
+pub struct TraceChannel {
+    /// Channel name.
+    pub channel: String,
+    /// Time from onset, s.
+    pub time_s: Vec<f64>,
+    /// Measured angle, deg (`None`: missing sample).
+    pub measured: Vec<Option<f64>>,
+    /// Fitted angle, deg.
+    pub fitted: Vec<f64>,
 }
 
 /// A default set as the report shows it (the full sets are in the defaults file).
 #[derive(Debug, Clone, Serialize)]
-pub struct SetReport {
+pub struct SetReport<P = Plane> {
     /// The occupant type the set stands for (serialised as `type`).
     #[serde(rename = "type")]
     pub kind: OccupantType,
     /// `corridor-fit`, `fit-summary` or `fit-medoid`.
     pub method: String,
     /// Plane of the set.
-    pub plane: Plane,
+    pub plane: P,
     /// The target curve, e.g. `torso_pitch_deg_p84`.
     pub target: String,
     /// The set's `controller` block (gains, reaction time, feedforward) as in the model file.
@@ -108,8 +115,26 @@ pub struct SetReport {
     pub inside_band_fraction: f64,
     /// The same share per channel.
     pub inside_band_fraction_per_channel: BTreeMap<String, f64>,
+    /// The response to the representative pulse.
     #[serde(skip)]
-    response: Response,
+    pub response: Response,
+}
+
+impl<P: Clone> SetReport<P> {
+    /// A set of a defaults file as the report shows it.
+    pub fn of(s: &crate::population::defaults::DefaultSet<P>) -> Self {
+        SetReport {
+            kind: s.kind,
+            method: s.method.clone(),
+            plane: s.plane.clone(),
+            target: s.target.clone(),
+            controller: s.model["controller"].clone(),
+            iso18571: s.iso18571.clone(),
+            inside_band_fraction: s.inside_band_fraction,
+            inside_band_fraction_per_channel: s.inside_band_fraction_per_channel.clone(),
+            response: s.response.clone(),
+        }
+    }
 }
 
 /// Everything in `report.json`.
@@ -199,21 +224,40 @@ fn load_or_fit(ds: &Dataset, opts: &ReportOptions, obs: &dyn Observer) -> Result
 ///
 /// Errors: a fit of a trial that is not in `ds`, or one whose simulation fails.
 pub fn trial_report(ds: &Dataset, f: &TrialFit, kind: Option<OccupantType>) -> Result<TrialReport> {
-    let r = &f.record;
+    fit_report(ds, &f.record, &f.file, kind, f.model.controller.reaction_time_s, |trial, times| {
+        let plane = f.record.plane;
+        let a = trial.accel_h_mps2(plane).ok_or_else(|| Error::Invalid(format!("trial {}: no acceleration for the {} plane", trial.id, plane.as_str())))?;
+        let pulse = Pulse::new(trial.time_s.clone(), a)?;
+        let mut model = f.model.clone();
+        model.controller.onset_s = Some(f.record.onset_s);
+        simulate(&model, &pulse, times, &SimOptions::default())
+    })
+}
+
+/// A fit (record `r` from `file`) as the report shows it: `simulate` gives the fitted traces at
+/// the trial's sample times from [`PLOT_PRE_ONSET_S`] before onset to the window end; each
+/// channel is rated (fitted against measured over the fit window, missing samples left out).
+///
+/// Errors: a fit of a trial that is not in `ds`, or those of `simulate`.
+pub fn fit_report<P: Clone, R>(
+    ds: &Dataset,
+    r: &crate::fit::FitRecord<P>,
+    file: &Path,
+    kind: Option<OccupantType>,
+    reaction_time_s: R,
+    simulate: impl FnOnce(&crate::data::Trial, &[f64]) -> Result<crate::sim::Trace>,
+) -> Result<TrialReport<P, R>> {
     let trial = ds
         .trials
         .iter()
         .find(|t| t.id == r.trial_id)
-        .ok_or_else(|| Error::Invalid(format!("{}: the fit names trial {}, which is not in the dataset", f.file.display(), r.trial_id)))?;
-    let a = trial.accel_h_mps2(r.plane).ok_or_else(|| Error::Invalid(format!("trial {}: no acceleration for the {} plane", trial.id, r.plane.as_str())))?;
-    let pulse = Pulse::new(trial.time_s.clone(), a)?;
+        .ok_or_else(|| Error::Invalid(format!("{}: the fit names trial {}, which is not in the dataset", file.display(), r.trial_id)))?;
     let from = trial.time_s.partition_point(|&t| t < r.onset_s - PLOT_PRE_ONSET_S - 1e-9);
     let to = trial.time_s.partition_point(|&t| t <= r.onset_s + r.window_s + 1e-9);
     let times: Vec<f64> = trial.time_s[from..to].to_vec();
-    let mut model = f.model.clone();
-    model.controller.onset_s = Some(r.onset_s);
-    let sim = simulate(&model, &pulse, &times, &SimOptions::default())?;
+    let sim = simulate(trial, &times)?;
     let win = preprocess::window_range(&times, r.onset_s, r.window_s);
+    let onset_s = r.onset_s;
     // The channels' ratings in parallel (each is a 10 kHz DTW); collected in channel order.
     let per_channel: Vec<(Option<(String, Rating)>, TraceChannel)> = sim
         .columns
@@ -231,7 +275,8 @@ pub fn trial_report(ds: &Dataset, f: &TrialFit, kind: Option<OccupantType>) -> R
                 }
             }
             let rating = rate((&tt, &ty), (&tt, &cy)).ok().map(|rt| (col.clone(), Rating::from(&rt)));
-            Some((rating, TraceChannel { time_s: times.iter().map(|t| t - r.onset_s).collect(), measured, fitted: sim.angles_deg[k].clone() }))
+            let time_s = times.iter().map(|t| t - onset_s).collect();
+            Some((rating, TraceChannel { channel: col.clone(), time_s, measured, fitted: sim.angles_deg[k].clone() }))
         })
         .collect();
     let mut iso = BTreeMap::new();
@@ -242,14 +287,14 @@ pub fn trial_report(ds: &Dataset, f: &TrialFit, kind: Option<OccupantType>) -> R
     }
     Ok(TrialReport {
         id: r.trial_id.clone(),
-        plane: r.plane,
-        fit_file: f.file.display().to_string(),
+        plane: r.plane.clone(),
+        fit_file: file.display().to_string(),
         kind,
         cost: r.cost,
         onset_s: r.onset_s,
         onset_source: r.onset_source.clone(),
         window_s: r.window_s,
-        reaction_time_s: f.model.controller.reaction_time_s,
+        reaction_time_s,
         parameters: r.parameters.clone(),
         channels: r.channels.clone(),
         iso18571: iso,
@@ -301,37 +346,10 @@ pub fn build(dataset_dir: &Path, opts: &ReportOptions, obs: &dyn Observer) -> Re
     obs.finish();
     let trials = trials?;
     let corridors = dataset_corridors(&ds, -PLOT_PRE_ONSET_S, window_s)?;
-    let default_sets = defaults
-        .sets
-        .iter()
-        .map(|s| SetReport {
-            kind: s.kind,
-            method: s.method.clone(),
-            plane: s.plane,
-            target: s.target.clone(),
-            controller: s.model["controller"].clone(),
-            iso18571: s.iso18571.clone(),
-            inside_band_fraction: s.inside_band_fraction,
-            inside_band_fraction_per_channel: s.inside_band_fraction_per_channel.clone(),
-            response: s.response.clone(),
-        })
-        .collect();
+    let default_sets = defaults.sets.iter().map(SetReport::of).collect();
     Ok(ReportData {
-        dataset: DatasetInfo {
-            name: ds.name.clone(),
-            dir: ds.dir.display().to_string(),
-            maneuver: ds.maneuver.as_str().into(),
-            speed_kmh: ds.speed_kmh,
-            restraint: ds.restraint.clone(),
-            seat: ds.seat.clone(),
-            trials: ds.trials.len(),
-            window_s,
-            fits_dir: opts.fits_dir.display().to_string(),
-        },
-        reading: Reading {
-            trials: check.trials.iter().filter_map(|t| t.summary.clone()).collect(),
-            warnings: check.warnings.iter().map(|w| w.to_string()).collect(),
-        },
+        dataset: DatasetInfo::of(&ds, window_s, &opts.fits_dir),
+        reading: Reading::of(&check),
         types: defaults.types.clone(),
         corridors,
         defaults_source: source,
@@ -356,14 +374,23 @@ pub fn type_color(k: OccupantType) -> Rgb {
 
 const CHANNEL_COLORS: [Rgb; 4] = [(31, 119, 180), (255, 127, 14), (148, 103, 189), (140, 86, 75)];
 
-fn grade_cell(r: Option<&Rating>) -> String {
+/// Two table cells: the overall rating and its grade (`-` without a rating).
+pub fn grade_cell(r: Option<&Rating>) -> String {
     match r {
         Some(r) => format!(r#"<td class="num">{:.3}</td><td><span class="g {g}">{g}</span></td>"#, r.overall, g = esc(&r.grade)),
         None => "<td>-</td><td>-</td>".into(),
     }
 }
 
-fn f(x: f64, d: usize) -> String {
+/// The rating cells of `chans` (overall and grade each) and the row's end.
+pub fn grade_row_end(iso: &BTreeMap<String, Rating>, chans: &[String]) -> String {
+    let mut h: String = chans.iter().map(|c| grade_cell(iso.get(c))).collect();
+    h.push_str("</tr>\n");
+    h
+}
+
+/// `x` with `d` decimals, `-` when not finite.
+pub fn f(x: f64, d: usize) -> String {
     if x.is_finite() {
         format!("{x:.d$}")
     } else {
@@ -371,19 +398,26 @@ fn f(x: f64, d: usize) -> String {
     }
 }
 
-fn pretty_channel(c: &str) -> String {
+/// `torso_pitch_deg` as `torso pitch (deg)`.
+pub fn pretty_channel(c: &str) -> String {
     let s = c.trim_end_matches("_deg").replace('_', " ");
     format!("{s} (deg)")
 }
 
 fn corridor_plot(data: &ReportData, ci: usize) -> Result<String> {
-    let c = &data.corridors;
+    let sets: Vec<(OccupantType, &str, &Response)> = data.default_sets.iter().map(|s| (s.kind, s.method.as_str(), &s.response)).collect();
+    corridor_plot_of(&data.corridors, ci, &sets, 1000)
+}
+
+/// The corridor of channel `ci` of `c` (full range, 16-84 % band, median) with the responses
+/// of `sets` (type, method, response), `width` px wide.
+pub fn corridor_plot_of(c: &Corridors, ci: usize, sets: &[(OccupantType, &str, &Response)], width: u32) -> Result<String> {
     let ch = &c.channels[ci];
     let mut p = Plot {
         title: format!("{} - corridor and default sets", pretty_channel(&ch.channel)),
         x_label: "time from onset (s)".into(),
         y_label: pretty_channel(&ch.channel),
-        width: 1000,
+        width,
         height: 440,
         ..Default::default()
     };
@@ -405,31 +439,30 @@ fn corridor_plot(data: &ReportData, ci: usize) -> Result<String> {
     });
     let med: Vec<(f64, f64)> = c.time_s.iter().zip(corridor_curve(ch, 0.5)).filter_map(|(t, v)| v.map(|v| (*t, v))).collect();
     p.lines.push(Line { points: med, color: (0, 0, 0), width: 2, dashed: false, label: Some("median".into()) });
-    for s in &data.default_sets {
-        let Some(y) = s.response.channels.get(&ch.channel) else { continue };
-        let pts = s.response.time_s.iter().copied().zip(y.iter().copied()).collect();
+    for (kind, method, response) in sets {
+        let Some(y) = response.channels.get(&ch.channel) else { continue };
+        let pts = response.time_s.iter().copied().zip(y.iter().copied()).collect();
         // Corridor fit solid, fit summary dashed, the medoid volunteer thin.
-        let (dashed, width) = match s.method.as_str() {
+        let (dashed, width) = match *method {
             "fit-summary" => (true, 2),
             "fit-medoid" => (false, 1),
             _ => (false, 2),
         };
-        p.lines.push(Line { points: pts, color: type_color(s.kind), width, dashed, label: Some(format!("{} {}", s.kind, s.method)) });
+        p.lines.push(Line { points: pts, color: type_color(*kind), width, dashed, label: Some(format!("{kind} {method}")) });
     }
     p.x_range = Some((c.time_s[0], *c.time_s.last().unwrap()));
     render(&p)
 }
 
 fn trial_plot(t: &TrialReport) -> Result<String> {
-    let mut p = Plot {
-        title: format!("{}{} - cost {:.3}", t.id, t.kind.map(|k| format!(" ({k})")).unwrap_or_default(), t.cost),
-        x_label: "time from onset (s)".into(),
-        y_label: "angle (deg)".into(),
-        width: 460,
-        height: 280,
-        ..Default::default()
-    };
-    for (k, tr) in t.traces.iter().enumerate() {
+    let title = format!("{}{} - cost {:.3}", t.id, t.kind.map(|k| format!(" ({k})")).unwrap_or_default(), t.cost);
+    traces_plot(title, &t.traces.iter().collect::<Vec<_>>(), t.window_s, 460)
+}
+
+/// Measured (solid, broken at missing samples) and fitted (dashed) traces, one colour per trace.
+pub fn traces_plot(title: String, traces: &[&TraceChannel], window_s: f64, width: u32) -> Result<String> {
+    let mut p = Plot { title, x_label: "time from onset (s)".into(), y_label: "angle (deg)".into(), width, height: 280, ..Default::default() };
+    for (k, tr) in traces.iter().enumerate() {
         let c = CHANNEL_COLORS[k % CHANNEL_COLORS.len()];
         // Measured: break the line at missing samples (one line per run).
         let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
@@ -445,11 +478,12 @@ fn trial_plot(t: &TrialReport) -> Result<String> {
         let dark = (c.0 / 2, c.1 / 2, c.2 / 2);
         p.lines.push(Line { points: tr.time_s.iter().copied().zip(tr.fitted.iter().copied()).collect(), color: dark, width: 2, dashed: true, label: None });
     }
-    p.x_range = Some((-PLOT_PRE_ONSET_S, t.window_s));
+    p.x_range = Some((-PLOT_PRE_ONSET_S, window_s));
     render(&p)
 }
 
-const CSS: &str = r#"
+/// The report's style sheet.
+pub const CSS: &str = r#"
 body { font-family: -apple-system, "Segoe UI", Helvetica, Arial, sans-serif; margin: 24px auto; max-width: 1240px; color: #222; line-height: 1.4; }
 h1 { font-size: 1.6em; margin-bottom: 0.2em; } h2 { border-bottom: 2px solid #ddd; padding-bottom: 4px; margin-top: 2em; }
 table { border-collapse: collapse; font-size: 0.85em; margin: 0.6em 0; }
@@ -550,16 +584,50 @@ pub fn summary(data: &ReportData) -> String {
     h
 }
 
+/// A types table: `label` and the representatives, then per trial (id, type, cells) a row of
+/// the id (marked when a representative), the cells under `header`, and the type.
+pub fn types_table<'a>(
+    label: &str,
+    r: &crate::population::types::Representatives,
+    header: &[&str],
+    rows: impl Iterator<Item = (&'a str, OccupantType, Vec<String>)>,
+) -> String {
+    let mut h = format!(
+        "<p>{}representatives <span class=\"slack\">slack {}</span>, <span class=\"average\">average {}</span>, <span class=\"tense\">tense {}</span>.</p>\n<table><tr><th>trial</th>{}<th>type</th></tr>\n",
+        esc(label),
+        esc(&r.slack),
+        esc(&r.average),
+        esc(&r.tense),
+        header.iter().map(|c| format!("<th>{}</th>", esc(c))).collect::<String>()
+    );
+    for (id, kind, cells) in rows {
+        let rep = OccupantType::ALL.iter().any(|k| r.get(*k) == id);
+        let _ = writeln!(
+            h,
+            "<tr><td>{}{}</td>{}<td class=\"{k}\">{k}</td></tr>",
+            esc(id),
+            if rep { " (representative)" } else { "" },
+            cells.iter().map(|c| format!("<td class=\"num\">{c}</td>")).collect::<String>(),
+            k = kind.as_str()
+        );
+    }
+    h.push_str("</table>\n");
+    h
+}
+
+/// The document's start up to the title heading: `occufit report: <name><suffix>`.
+pub fn head(name: &str, suffix: &str) -> String {
+    format!(
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>occufit report - {n}</title>\n<style>{CSS}</style>\n</head>\n<body>\n<h1>occufit report: {n}{}</h1>\n",
+        esc(suffix),
+        n = esc(name)
+    )
+}
+
 /// Render the report as one self-contained HTML document.
 pub fn to_html(data: &ReportData) -> Result<String> {
-    let mut h = String::new();
     let d = &data.dataset;
-    let _ = writeln!(
-        h,
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>occufit report - {}</title>\n<style>{CSS}</style>\n</head>\n<body>",
-        esc(&d.name)
-    );
-    let _ = writeln!(h, "<h1>occufit report: {}</h1>", esc(&d.name));
+    let mut h = head(&d.name, "");
     let _ = writeln!(
         h,
         "<p class=\"note\">Dataset <code>{}</code>: {}{}{}{}, {} trials. Fits from <code>{}</code>, fit window {} s after onset. Default sets: {}. occufit {}. \
@@ -622,38 +690,15 @@ pub fn to_html(data: &ReportData) -> Result<String> {
             f(100.0 * s.inside_band_fraction, 0),
             k = s.kind.as_str()
         );
-        for c in &chans {
-            h.push_str(&grade_cell(s.iso18571.get(c)));
-        }
-        h.push_str("</tr>\n");
+        h.push_str(&grade_row_end(&s.iso18571, &chans));
     }
     h.push_str("</table>\n");
 
     // Types.
     h.push_str("<h2 id=\"types\">Occupant types</h2>\n<p class=\"note\">Peak relative torso angle in the direction the inertial load pushes, over the fit window. Sorted by that excursion, the largest floor(n/3) trials are slack, the smallest floor(n/3) tense, the rest average. Representatives: the trials nearest to the maximum, the median and the minimum (or to the 84, 50 and 16 % quantiles with <code>--bounds quantile</code>).</p>\n");
     for pt in &data.types {
-        let r = &pt.types.representatives;
-        let _ = writeln!(
-            h,
-            "<p>{} plane: representatives <span class=\"slack\">slack {}</span>, <span class=\"average\">average {}</span>, <span class=\"tense\">tense {}</span>.</p>\n<table><tr><th>trial</th><th>peak torso (deg)</th><th>at (s)</th><th>type</th></tr>",
-            pt.plane.as_str(),
-            esc(&r.slack),
-            esc(&r.average),
-            esc(&r.tense)
-        );
-        for t in &pt.types.trials {
-            let rep = OccupantType::ALL.iter().any(|k| r.get(*k) == t.id);
-            let _ = writeln!(
-                h,
-                "<tr><td>{}{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"{k}\">{k}</td></tr>",
-                esc(&t.id),
-                if rep { " (representative)" } else { "" },
-                f(t.peak_torso_deg, 2),
-                f(t.peak_time_s, 3),
-                k = t.kind.as_str()
-            );
-        }
-        h.push_str("</table>\n");
+        let rows = pt.types.trials.iter().map(|t| (t.id.as_str(), t.kind, vec![f(t.peak_torso_deg, 2), f(t.peak_time_s, 3)]));
+        h.push_str(&types_table(&format!("{} plane: ", pt.plane.as_str()), &pt.types.representatives, &["peak torso (deg)", "at (s)"], rows));
     }
 
     // Parameters.
@@ -737,9 +782,17 @@ pub fn to_html(data: &ReportData) -> Result<String> {
     }
     h.push_str("</div>\n");
 
-    // Reading.
+    h.push_str(&reading_section(&data.reading));
+    h.push_str("</body>\n</html>\n");
+    Ok(h)
+}
+
+/// The "How the data were read" section: per trial and plane the samples, rate, onsets, peak
+/// acceleration and gaps, then the warnings.
+pub fn reading_section(reading: &Reading) -> String {
+    let mut h = String::new();
     h.push_str("<h2 id=\"reading\">How the data were read</h2>\n<table>\n<tr><th>trial</th><th>samples</th><th>rate (Hz)</th><th>duration (s)</th><th>onset (s)</th><th>detected onset (s)</th><th>peak a_h (g) at (s)</th><th>gaps</th></tr>\n");
-    for s in &data.reading.trials {
+    for s in &reading.trials {
         for p in &s.planes {
             let src = match p.onset_source {
                 Some(crate::data::OnsetSource::Given) => "given",
@@ -769,29 +822,63 @@ pub fn to_html(data: &ReportData) -> Result<String> {
         }
     }
     h.push_str("</table>\n");
-    if data.reading.warnings.is_empty() {
+    if reading.warnings.is_empty() {
         h.push_str("<p>No warnings.</p>\n");
     } else {
         h.push_str("<p>Warnings:</p>\n<ul>\n");
-        for w in &data.reading.warnings {
+        for w in &reading.warnings {
             let _ = writeln!(h, "<li class=\"warn\">{}</li>", esc(w));
         }
         h.push_str("</ul>\n");
     }
-    h.push_str("</body>\n</html>\n");
-    Ok(h)
+    h
 }
 
 /// Build the report of the dataset in `dataset_dir` and write `out` (HTML) and `report.json`
 /// beside it, both atomically. Returns the data and the path of the JSON file.
 pub fn write_report(dataset_dir: &Path, opts: &ReportOptions, out: &Path, obs: &dyn Observer) -> Result<(ReportData, PathBuf)> {
+    write_html_and_json(out, || {
+        let data = build(dataset_dir, opts, obs)?;
+        let html = to_html(&data)?;
+        Ok((data, html))
+    })
+}
+
+/// Check `out`, make the report's numbers and HTML with `make`, and write `out` and
+/// `report.json` beside it, both atomically. Returns the numbers and the JSON file.
+///
+/// Errors: an `out` called `report.json`, those of `make`, I/O errors.
+pub fn write_html_and_json<T: Serialize>(out: &Path, make: impl FnOnce() -> Result<(T, String)>) -> Result<(T, PathBuf)> {
     let json_path = out.with_file_name("report.json");
     if json_path == out {
         return Err(Error::Invalid(format!("--out {}: the HTML report cannot be called report.json (that is the JSON file beside it)", out.display())));
     }
-    let data = build(dataset_dir, opts, obs)?;
-    let html = to_html(&data)?;
+    let (data, html) = make()?;
     crate::io::write_json_atomic(&json_path, &data)?;
     crate::io::write_atomic(out, html.as_bytes())?;
     Ok((data, json_path))
+}
+
+impl DatasetInfo {
+    /// The description of `ds` with its fits' window and folder.
+    pub fn of(ds: &Dataset, window_s: f64, fits_dir: &Path) -> DatasetInfo {
+        DatasetInfo {
+            name: ds.name.clone(),
+            dir: ds.dir.display().to_string(),
+            maneuver: ds.maneuver.as_str().into(),
+            speed_kmh: ds.speed_kmh,
+            restraint: ds.restraint.clone(),
+            seat: ds.seat.clone(),
+            trials: ds.trials.len(),
+            window_s,
+            fits_dir: fits_dir.display().to_string(),
+        }
+    }
+}
+
+impl Reading {
+    /// How `occufit check` read the dataset.
+    pub fn of(check: &crate::data::CheckReport) -> Reading {
+        Reading { trials: check.trials.iter().filter_map(|t| t.summary.clone()).collect(), warnings: check.warnings.iter().map(|w| w.to_string()).collect() }
+    }
 }
