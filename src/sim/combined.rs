@@ -235,6 +235,7 @@ pub struct Out25<'a, const Q: usize> {
 /// Integrate from rest at the first sample up to `t_stop` (the last output time when `None`):
 /// the coordinates (and rates, tension) at `out_times` up to it. Returns the final state and
 /// whether the run finished (it gives up, writing NaN, after `opts.max_switches` switches).
+#[allow(clippy::too_many_arguments)]
 fn integrate<const Q: usize>(
     body: &Body25<Q>,
     ctl: &Controller25<Q>,
