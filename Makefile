@@ -23,11 +23,18 @@ run: build
 ifeq ($(COMBINED),yes)
 	$(BIN) check $(DATASET)
 	$(BIN) compare $(DATASET) --out $(FITS)/compare
-	$(BIN) types $(DATASET) --compare $(FITS)/compare
-	$(BIN) corridor $(DATASET) --out $(FITS)/corridors.csv
-	$(BIN) defaults $(DATASET) --compare $(FITS)/compare --out $(FITS)/defaults.json
-	$(BIN) report $(DATASET) --compare $(FITS)/compare --defaults $(FITS)/defaults.json --out $(FITS)/report.html
-	@echo "report (the chosen 2.5D structure, both planes): $(FITS)/report.html (numbers in $(FITS)/report.json, structures in $(FITS)/compare/compare.json)"
+	@# The chosen 2.5D structure; when the comparison chose the planes-apart fit, the planar
+	@# population steps on its fits (one plane at a time).
+	@if grep -qs '"chosen": *"planes-apart"' $(FITS)/compare/compare.json; then \
+	  src="--fits $(FITS)/compare/planes-apart"; what="the planes-apart fits, per plane"; \
+	else src="--compare $(FITS)/compare"; what="the chosen 2.5D structure, both planes"; fi; \
+	set -x; \
+	$(BIN) types $(DATASET) $$src && \
+	$(BIN) corridor $(DATASET) --out $(FITS)/corridors.csv && \
+	$(BIN) defaults $(DATASET) $$src --out $(FITS)/defaults.json && \
+	$(BIN) report $(DATASET) $$src --defaults $(FITS)/defaults.json --out $(FITS)/report.html && \
+	{ set +x; } 2>/dev/null && \
+	echo "report ($$what): $(FITS)/report.html (numbers in $(FITS)/report.json, structures in $(FITS)/compare/compare.json)"
 else
 	$(BIN) check $(DATASET)
 	$(BIN) compare $(DATASET) --out $(FITS)/compare

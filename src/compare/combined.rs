@@ -451,3 +451,52 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A trial of one candidate: channel -> (variance deg^2, effective samples), its cost.
+    fn trial(channels: &[(&str, f64, f64)], cost: f64, k: usize) -> TrialInfo {
+        let mut t = new_info();
+        for (n, v, ne) in channels {
+            t.channels.insert((*n).to_string(), (*v, *ne));
+        }
+        t.cost = cost;
+        t.k = k;
+        t
+    }
+
+    fn fitted(name: &str, t: TrialInfo) -> Fitted {
+        Fitted { name: name.into(), per: BTreeMap::from([("V01".to_string(), t)]) }
+    }
+
+    /// The parent misfits the head smoothly (few effective samples there); the child mends the
+    /// head at a small cost in the torso. Counted on the parent's effective samples the child
+    /// would lose; on the best-fitting member's (the child's) it wins, by the likelihood of the
+    /// hand computation.
+    #[test]
+    fn the_common_samples_are_the_best_fitting_members() {
+        let parent = fitted("p", trial(&[("torso_pitch_deg", 0.09, 300.0), ("head_pitch_deg", 1.0, 5.0)], 0.8, 9));
+        let child = fitted("c", trial(&[("torso_pitch_deg", 0.10, 300.0), ("head_pitch_deg", 0.16, 200.0)], 0.5, 10));
+        let b = bics(&[&parent, &child]).unwrap();
+        let n = 500.0f64;
+        let ll =
+            |vt: f64, vh: f64| -0.5 * 300.0 * ((2.0 * std::f64::consts::PI * vt).ln() + 1.0) - 0.5 * 200.0 * ((2.0 * std::f64::consts::PI * vh).ln() + 1.0);
+        let want_p = 11.0 * n.ln() - 2.0 * ll(0.09, 1.0);
+        let want_c = 12.0 * n.ln() - 2.0 * ll(0.10, 0.16);
+        assert!((b[0]["V01"] - want_p).abs() < 1e-9 && (b[1]["V01"] - want_c).abs() < 1e-9, "{b:?}");
+        assert!(b[1]["V01"] < b[0]["V01"] - 100.0, "the child should win clearly: {b:?}");
+        // On the parent's samples (5 for the head) the torso's small loss would decide.
+        let n_p = 305.0f64;
+        let ll_p =
+            |vt: f64, vh: f64| -0.5 * 300.0 * ((2.0 * std::f64::consts::PI * vt).ln() + 1.0) - 0.5 * 5.0 * ((2.0 * std::f64::consts::PI * vh).ln() + 1.0);
+        assert!(12.0 * n_p.ln() - 2.0 * ll_p(0.10, 0.16) > 11.0 * n_p.ln() - 2.0 * ll_p(0.09, 1.0));
+        // The order of the set does not matter.
+        let r = bics(&[&child, &parent]).unwrap();
+        assert_eq!((r[0]["V01"], r[1]["V01"]), (b[1]["V01"], b[0]["V01"]));
+        // A trial missing from a member is an error naming it.
+        let other = Fitted { name: "x".into(), per: BTreeMap::new() };
+        assert!(matches!(bics(&[&parent, &other]), Err(Error::Invalid(m)) if m.contains("no x fit")));
+    }
+}
