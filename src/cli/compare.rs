@@ -124,6 +124,9 @@ pub fn run(args: Args) -> Result<()> {
         for (name, d, better, taken) in &c.steps {
             eprintln!("step {name}: BIC {d:+.1} against its parent, lower in {better} trials: {}", if *taken { "added" } else { "not taken" });
         }
+        if let Some(d) = c.final_delta_bic_vs_planes_apart {
+            eprintln!("the selected 2.5D structure against planes-apart (common samples): BIC {d:+.1}");
+        }
         eprintln!("chosen: {}; in {:.1} s; results in {}", c.chosen, start.elapsed().as_secs_f64(), out_dir.join("compare.json").display());
         return Ok(());
     }

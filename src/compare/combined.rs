@@ -11,17 +11,21 @@
 //! same effective sample sizes (those of the compared candidate that fits the trial best, the
 //! lowest cost: among the three base structures, then among a step's parent and children),
 //! `k` = fitted parameters plus one variance per channel; the structure with the lowest total
-//! over the trials is chosen, and the
-//! number of trials whose own BIC it lowers is reported beside it.
+//! over the trials wins the base round, and the number of trials whose own BIC it lowers is
+//! reported beside it.
 //!
-//! When a 2.5D structure wins, the forward selection goes on from it in the 2.5D form of the
-//! planar selection's mechanisms: an activation lag, a second lag, a neural delay, the head's
+//! The forward selection then goes on from the better 2.5D structure (also when the
+//! planes-apart fit won the base round: a bare 2.5D kernel lacks what the selection adds) in the
+//! 2.5D form of the planar selection's mechanisms: an activation lag, a second lag, a neural delay, the head's
 //! reference weight, passive lumbar and neck joints (both planes), a backrest and two lateral
 //! bolsters, each added at its no-effect value with the parent's fits as
 //! warm starts (so a child never fits worse than its parent), by the planar rule: the best
 //! child is taken when its total BIC is lower by more than 10 + 2 per trial and it lowers the
-//! BIC of at least a quarter of the trials (and three). Every structure on the path is rated
-//! (ISO/TS 18571 of the four angle channels, channels that move at least 3 deg).
+//! BIC of at least a quarter of the trials (and three). The selected 2.5D structure is chosen
+//! when its total BIC is below the planes-apart fit's on their common samples, else the
+//! planes-apart fit (known asymmetry: the planes-apart fit is not given the planar mechanisms).
+//! Every structure on the path is rated (ISO/TS 18571 of the four angle channels, channels that
+//! move at least 3 deg).
 
 use crate::data::Dataset;
 use crate::error::{Error, Result};
@@ -83,6 +87,11 @@ pub struct CombinedComparison {
     pub steps: Vec<(String, f64, usize, bool)>,
     /// The chosen structure.
     pub chosen: String,
+    /// The total BIC of the selected 2.5D structure minus the planes-apart fit's, on their
+    /// common effective samples (the final choice: the 2.5D structure when negative); `None`
+    /// for a shard.
+    #[serde(default)]
+    pub final_delta_bic_vs_planes_apart: Option<f64>,
     /// Per trial: the base candidates' BIC, in [`CANDIDATES`] order.
     pub trials: BTreeMap<String, Vec<f64>>,
 }
@@ -312,11 +321,14 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
     let mut cand_bic: Vec<(f64, usize, f64)> = (0..3).map(|c| (totals[c], best[c], lowest)).collect();
     let mut chosen = base_i;
     let mut steps = Vec::new();
-    if base_i > 0 && base.shard.is_none() {
-        // Forward selection from the better 2.5D structure.
-        let kname = fitted[base_i].name.clone();
+    let mut final_delta = None;
+    if base.shard.is_none() {
+        // Forward selection from the better 2.5D structure, also when the planes-apart fit won
+        // the base round: the bare kernels lack what the planar selection would add to it.
+        let k_i = if totals[1] < totals[2] { 1 } else { 2 };
+        let kname = fitted[k_i].name.clone();
         let mut current: Vec<usize> = Vec::new();
-        let mut parent = base_i;
+        let mut parent = k_i;
         let n = ids.len() as f64;
         let need = ((ids.len() as f64 / 4.0).ceil() as usize).max(3).min(ids.len());
         let n_seg = CombinedFile::default_model().segments.len();
@@ -370,12 +382,16 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
             match taken {
                 Some((i, set)) => {
                     parent = i;
-                    chosen = i;
                     current = set;
                 }
                 None => break,
             }
         }
+        // The selected 2.5D structure against the planes-apart fit, on their common samples.
+        let last = bics(&[&fitted[0], &fitted[parent]])?;
+        let delta = last[1].values().sum::<f64>() - last[0].values().sum::<f64>();
+        final_delta = Some(delta);
+        chosen = if delta < 0.0 { parent } else { 0 };
     }
     let median = |mut v: Vec<f64>| {
         v.sort_by(|a, b| a.total_cmp(b));
@@ -416,10 +432,11 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
         .collect();
     let out = CombinedComparison {
         dataset: ds.dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
-        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with common effective sample sizes (per trial those of the compared candidate with the lowest cost: of the three base structures, then of the parent and its children at each step), k = fitted parameters + one variance per channel; summed over the trials, the lowest of planes-apart, planar and coupled, then forward selection of lag, lag2, delay, head-weight, lumbar, neck, backrest and supports from the better 2.5D structure (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three)".into(),
+        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with common effective sample sizes (per trial those of the compared candidate with the lowest cost: of the three base structures, then of the parent and its children at each step), k = fitted parameters + one variance per channel; summed over the trials; forward selection of lag, lag2, delay, head-weight, lumbar, neck, backrest and supports from the better of planar and coupled (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three); chosen: the selected 2.5D structure when its total BIC is below the planes-apart fit's on their common samples, else planes-apart (which is not given the planar mechanisms)".into(),
         candidates,
         steps,
         chosen: fitted[chosen].name.clone(),
+        final_delta_bic_vs_planes_apart: final_delta,
         trials,
     };
     if base.shard.is_none() {
