@@ -11,7 +11,7 @@
 // The numeric kernels follow the spec's sums over segment indices.
 #![allow(clippy::needless_range_loop)]
 
-use crate::model::combined::{axes, Axes, Chain25, Trig25};
+use crate::model::combined::{all_axes, Chain25, Trig25};
 use crate::modelfile::combined::{CombinedFile, InternalModel};
 use crate::modelfile::{Feedforward, Gains};
 use crate::signal::Loads;
@@ -142,10 +142,7 @@ impl<const Q: usize> Controller25<Q> {
         let n = ch.n;
         match self.kind {
             InternalModel::Coupled => {
-                let mut ax = [Axes::default(); 8];
-                for k in 0..n {
-                    ax[k] = axes(tr, n, k);
-                }
+                let ax = all_axes(tr, n);
                 let ax = &ax[..n];
                 ch.mass_matrix(tr, ax) * v + ch.bias(tr, ax, w) - ch.field(ax, a_hat[0], a_hat[1])
             }

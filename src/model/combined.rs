@@ -91,6 +91,16 @@ pub fn axes<const Q: usize>(tr: &Trig25<Q>, n: usize, k: usize) -> Axes {
     Axes { u: [cp * st, -sp, cp * ct], ut: [cp * ct, 0.0, -cp * st], up: [-sp * st, -cp, -sp * ct] }
 }
 
+/// The axes of every segment of an `n`-segment chain (the first `n` entries).
+#[inline]
+pub fn all_axes<const Q: usize>(tr: &Trig25<Q>, n: usize) -> [Axes; 8] {
+    let mut ax = [Axes::default(); 8];
+    for (k, a) in ax.iter_mut().enumerate().take(n) {
+        *a = axes(tr, n, k);
+    }
+    ax
+}
+
 impl<const Q: usize> Chain25<Q> {
     /// From the segments (plant or internal model), base first.
     pub fn new(segs: &[Segment25], gravity_mps2: f64) -> Self {
@@ -493,10 +503,7 @@ impl<const Q: usize> Body25<Q> {
         modes: u64,
     ) -> SVector<f64, Q> {
         let n = self.n();
-        let mut ax = [Axes::default(); 8];
-        for k in 0..n {
-            ax[k] = axes(tr, n, k);
-        }
+        let ax = all_axes(tr, n);
         let ax = &ax[..n];
         let ch = &self.chain;
         let m = ch.mass_matrix(tr, ax);
@@ -513,10 +520,7 @@ impl<const Q: usize> Body25<Q> {
     #[inline]
     pub fn load_response(&self, tr: &Trig25<Q>, a_x: f64, a_y: f64) -> SVector<f64, Q> {
         let n = self.n();
-        let mut ax = [Axes::default(); 8];
-        for k in 0..n {
-            ax[k] = axes(tr, n, k);
-        }
+        let ax = all_axes(tr, n);
         let ax = &ax[..n];
         let ch = &self.chain;
         solve(ch.mass_matrix(tr, ax), ch.field_of(ax, [-a_x, -a_y, 0.0]))
