@@ -67,3 +67,58 @@ fn wall(dir: &Path, id: &str) -> String {
     let f: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{id}.json"))).unwrap()).unwrap();
     format!("\"wall_time_s\": {}", f["fit"]["wall_time_s"])
 }
+
+/// A warm start with a `Tr` per plane on the one-`Tr` structure (what `occufit compare` hands the
+/// 2.5D base fits from the planes-apart fit) becomes two starts, one from each plane's `Tr`; one
+/// with a single `Tr` stays one; the fit from it is never above the start (token swarm): with the
+/// true gains and the true `Tr` in the *lateral* slot it ends within 2 ms of the true `Tr`.
+#[test]
+fn a_warm_start_with_a_tr_per_plane_starts_a_one_tr_fit_from_each() {
+    use occufit::modelfile::combined::{CombinedFile, ReactionTime};
+    let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fixture().join("truth.json")).unwrap()).unwrap();
+    let t = &truth["trials"][0];
+    let id = t["id"].as_str().unwrap();
+    let tr = t["reaction_time_s"].as_f64().unwrap();
+    let mut m = CombinedFile::default_model();
+    m.controller.gains.sagittal = serde_json::from_value(t["gains"]["sagittal"].clone()).unwrap();
+    m.controller.gains.lateral = serde_json::from_value(t["gains"]["lateral"].clone()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let ds = occufit::data::load_dataset(&fixture()).unwrap();
+    for (rt, want) in [(ReactionTime::PerPlane { sagittal: tr + 0.3, lateral: tr }, vec![tr + 0.3, tr]), (ReactionTime::Both(tr + 0.3), vec![tr + 0.3])] {
+        let warm = dir.path().join(format!("warm-{}", want.len()));
+        std::fs::create_dir_all(&warm).unwrap();
+        let mut w = m.clone();
+        w.controller.reaction_time_s = rt;
+        std::fs::write(warm.join(format!("{id}.json")), serde_json::to_string_pretty(&w).unwrap()).unwrap();
+        let settings = occufit::fit::FitSettings { warm_from: Some(warm.clone()), ..Default::default() };
+        let opts = occufit::fit::RunOptions {
+            out_dir: dir.path().join("out"),
+            template: None,
+            template_path: None,
+            settings,
+            threads: Some(1),
+            trials: Some(vec![id.to_string()]),
+            force: false,
+            shard: None,
+            merge: false,
+        };
+        let jobs = occufit::fit::combined::jobs(&ds, &opts, &CombinedFile::default_model()).unwrap();
+        let job = jobs.iter().find(|j| j.trial.id == id).unwrap();
+        let got: Vec<[f64; 2]> = job.warm.iter().map(|w| w.controller.reaction_time_s.per_plane()).collect();
+        assert_eq!(got, want.iter().map(|&x| [x, x]).collect::<Vec<_>>());
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_occufit"))
+        .arg("fit")
+        .arg(fixture())
+        .arg("--out")
+        .arg(dir.path().join("fit"))
+        .arg("--warm-from")
+        .arg(dir.path().join("warm-2"))
+        .args(["--trials", id, "--particles", "8", "--iterations", "1", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let f: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("fit").join(format!("{id}.json"))).unwrap()).unwrap();
+    let got = f["controller"]["reaction_time_s"].as_f64().unwrap();
+    assert!((got - tr).abs() < 0.002, "Tr {got} s, truth {tr} s");
+}

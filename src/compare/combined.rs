@@ -40,6 +40,7 @@ use crate::rating::rate;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::path::Path;
 
 /// The candidates of a combined comparison, in order.
 pub const CANDIDATES: [&str; 3] = ["planes-apart", "planar", "coupled"];
@@ -147,8 +148,9 @@ fn rate_targets(targets: &[Target], out_times: &[f64], ev: &Evaluation) -> BTree
 }
 
 /// The planes-apart structure: both planes' planar fits per trial, rated.
-fn fit_planes_apart(ds: &Dataset, opts: &RunOptions, obs: &dyn Observer) -> Result<BTreeMap<String, TrialInfo>> {
+fn fit_planes_apart(ds: &Dataset, opts: &RunOptions, obs: &dyn Observer, warm_dir: &Path) -> Result<BTreeMap<String, TrialInfo>> {
     let fits = fit_dataset(ds, opts, &Prefixed { inner: obs, prefix: "planes-apart".into() })?;
+    write_planes_apart_warm(&fits, warm_dir)?;
     let jobs = crate::fit::jobs(ds, &RunOptions { shard: None, ..opts.clone() })?;
     let rated: Vec<Option<BTreeMap<String, (f64, f64)>>> = fits
         .par_iter()
@@ -169,6 +171,36 @@ fn fit_planes_apart(ds: &Dataset, opts: &RunOptions, obs: &dyn Observer) -> Resu
         t.ratings.extend(r.unwrap_or_default());
     }
     Ok(per)
+}
+
+/// Per trial, the planes-apart fit as a 2.5D warm start: the sagittal fit's gains on the `theta`
+/// rows, the lateral fit's on the `psi` rows, each plane's `Tr` (`reaction_time_s` per plane; a
+/// one-`Tr` structure starts from each). The 2.5D base structures start their searches there too,
+/// so a 2.5D fit is never worse than the planes-apart solution evaluated in its own model: the
+/// two differ by the coupling alone (`combined.md`: within about 0.8 deg with the `coupled`
+/// controller), and the 17-parameter search without a profile can otherwise end above it.
+fn write_planes_apart_warm(fits: &[crate::fit::TrialFit], dir: &Path) -> Result<()> {
+    let mut by_trial: BTreeMap<&str, [Option<&crate::fit::TrialFit>; 2]> = BTreeMap::new();
+    for f in fits {
+        let slot = if f.record.plane == crate::signal::Plane::Sagittal { 0 } else { 1 };
+        by_trial.entry(f.record.trial_id.as_str()).or_default()[slot] = Some(f);
+    }
+    for (id, pair) in by_trial {
+        let [Some(sag), Some(lat)] = pair else { continue };
+        let mut m = CombinedFile::default_model();
+        if sag.model.segments.len() != m.segments.len() || lat.model.segments.len() != m.segments.len() {
+            continue;
+        }
+        m.controller.gains.sagittal = sag.model.controller.gains.clone();
+        m.controller.gains.lateral = lat.model.controller.gains.clone();
+        m.controller.reaction_time_s = crate::modelfile::combined::ReactionTime::PerPlane {
+            sagittal: sag.model.controller.reaction_time_s,
+            lateral: lat.model.controller.reaction_time_s,
+        };
+        std::fs::create_dir_all(dir).map_err(|e| Error::Invalid(format!("{}: cannot create: {e}", dir.display())))?;
+        crate::io::write_json_atomic(&dir.join(format!("{id}.json")), &m)?;
+    }
+    Ok(())
 }
 
 /// A 2.5D structure: one fit per trial, rated.
@@ -301,9 +333,12 @@ fn template_with(name: &str, set: &[usize]) -> CombinedFile {
 pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<CombinedComparison> {
     let opts_for = |name: &str| RunOptions { out_dir: base.out_dir.join(name), template: None, template_path: None, ..base.clone() };
     let kernel = |name: &str| template_with(name, &[]);
-    let mut fitted = vec![Fitted { name: "planes-apart".into(), per: fit_planes_apart(ds, &opts_for("planes-apart"), obs)? }];
+    let warm_dir = base.out_dir.join("planes-apart-as-2.5d");
+    let mut fitted = vec![Fitted { name: "planes-apart".into(), per: fit_planes_apart(ds, &opts_for("planes-apart"), obs, &warm_dir)? }];
     for name in ["planar", "coupled"] {
-        fitted.push(Fitted { name: name.into(), per: fit_25d(ds, &opts_for(name), &kernel(name), name, obs)? });
+        let mut o = opts_for(name);
+        o.settings.warm_from = Some(warm_dir.clone());
+        fitted.push(Fitted { name: name.into(), per: fit_25d(ds, &o, &kernel(name), name, obs)? });
     }
     let base_bics = bics(&fitted.iter().collect::<Vec<_>>())?;
     let ids: Vec<String> = fitted[0].per.keys().cloned().collect();

@@ -139,7 +139,7 @@ impl<const Q: usize> Controller25<Q> {
     pub fn command(&self, t: f64, tr: &Trig25<Q>, q: &SVector<f64, Q>, w: &SVector<f64, Q>, a_hat: [f64; 2]) -> SVector<f64, Q> {
         let v = self.demand(t, q, w);
         let ch = &self.internal;
-        let n = ch.n;
+        let n = Q / 2;
         match self.kind {
             InternalModel::Coupled => {
                 let ax = all_axes(tr, n);

@@ -340,11 +340,20 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions, template: &CombinedFile) -> 
             let f = dir.join(format!("{}.json", trial.id));
             if let Ok(text) = std::fs::read_to_string(&f) {
                 let mut m = CombinedFile::from_json_str(&text, &f)?;
-                if let Some(rec) = m.fit.take() {
-                    // The warm file's numbers, not its wall time, enter the hash.
-                    warm_bytes.extend_from_slice(serde_json::to_string(&(&m, rec.get("cost"))).unwrap_or_default().as_bytes());
+                let rec = m.fit.take();
+                // The warm file's numbers, not its wall time, enter the hash.
+                warm_bytes.extend_from_slice(serde_json::to_string(&(&m, rec.as_ref().and_then(|r| r.get("cost")))).unwrap_or_default().as_bytes());
+                // A warm start with a `Tr` per plane on a structure with one: a start from each.
+                match (m.controller.reaction_time_s, t.controller.reaction_time_s) {
+                    (ReactionTime::PerPlane { sagittal, lateral }, ReactionTime::Both(_)) => {
+                        for tr in [sagittal, lateral] {
+                            let mut one = m.clone();
+                            one.controller.reaction_time_s = ReactionTime::Both(tr);
+                            warm.push(one);
+                        }
+                    }
+                    _ => warm.push(m),
                 }
-                warm.push(m);
             }
         }
         let settings_json = serde_json::to_string(&(&opts.settings, &t, "combined", window)).map_err(|e| Error::Invalid(e.to_string()))?;

@@ -91,14 +91,18 @@ pub fn axes<const Q: usize>(tr: &Trig25<Q>, n: usize, k: usize) -> Axes {
     Axes { u: [cp * st, -sp, cp * ct], ut: [cp * ct, 0.0, -cp * st], up: [-sp * st, -cp, -sp * ct] }
 }
 
-/// The axes of every segment of an `n`-segment chain (the first `n` entries).
+/// The axes of every segment of an `n`-segment chain (the first `n = Q / 2` entries).
 #[inline]
-pub fn all_axes<const Q: usize>(tr: &Trig25<Q>, n: usize) -> [Axes; 8] {
-    let mut ax = [Axes::default(); 8];
-    for (k, a) in ax.iter_mut().enumerate().take(n) {
-        *a = axes(tr, n, k);
-    }
-    ax
+pub fn all_axes<const Q: usize>(tr: &Trig25<Q>, n: usize) -> [Axes; Q] {
+    std::array::from_fn(|k| if k < n { axes(tr, n, k) } else { Axes::default() })
+}
+
+/// Segment `s`'s own x and y axes `R_s e_x`, `R_s e_y` and their `theta` derivatives (the
+/// `psi` derivatives are `0` and `u`).
+#[inline]
+fn side_axes<const Q: usize>(tr: &Trig25<Q>, n: usize, s: usize) -> [[f64; 3]; 4] {
+    let (st, ct, sp, cp) = (tr.s[s], tr.c[s], tr.s[n + s], tr.c[n + s]);
+    [[ct, 0.0, -st], [sp * st, cp, sp * ct], [-st, 0.0, -ct], [sp * ct, 0.0, -sp * st]]
 }
 
 impl<const Q: usize> Chain25<Q> {
@@ -134,7 +138,7 @@ impl<const Q: usize> Chain25<Q> {
     /// The mass matrix `M(q)`.
     #[inline]
     pub fn mass_matrix(&self, tr: &Trig25<Q>, ax: &[Axes]) -> SMatrix<f64, Q, Q> {
-        let n = self.n;
+        let n = Q / 2;
         let mut m = SMatrix::<f64, Q, Q>::zeros();
         for i in 0..n {
             let (sp, cp) = (tr.s[n + i], tr.c[n + i]);
@@ -159,7 +163,7 @@ impl<const Q: usize> Chain25<Q> {
     /// The velocity terms `b(q, q')`.
     #[inline]
     pub fn bias(&self, tr: &Trig25<Q>, ax: &[Axes], w: &SVector<f64, Q>) -> SVector<f64, Q> {
-        let n = self.n;
+        let n = Q / 2;
         let mut acc = [[0.0f64; 3]; 8];
         for j in 0..n {
             let (st, ct, sp, cp) = (tr.s[j], tr.c[j], tr.s[n + j], tr.c[n + j]);
@@ -195,7 +199,7 @@ impl<const Q: usize> Chain25<Q> {
     /// every segment's mass.
     #[inline]
     pub fn field_of(&self, ax: &[Axes], f: [f64; 3]) -> SVector<f64, Q> {
-        let n = self.n;
+        let n = Q / 2;
         let mut q = SVector::<f64, Q>::zeros();
         for i in 0..n {
             q[i] = self.gamma[i] * dot(&f, &ax[i].ut);
@@ -355,9 +359,10 @@ impl<const Q: usize> Body25<Q> {
         body
     }
 
-    /// Segments.
-    pub fn n(&self) -> usize {
-        self.chain.n
+    /// Segments (`Q / 2`, a constant of the type: the kernels' loops unroll).
+    #[inline]
+    pub const fn n(&self) -> usize {
+        Q / 2
     }
 
     /// Number of switching elements (contacts, then the belt).
@@ -382,11 +387,7 @@ impl<const Q: usize> Body25<Q> {
         }
         let s = pt.seg;
         let a = axes(tr, n, s);
-        let (st, ct, sp, cp) = (tr.s[s], tr.c[s], tr.s[n + s], tr.c[n + s]);
-        let ex = [ct, 0.0, -st];
-        let ey = [sp * st, cp, sp * ct];
-        let dex_dt = [-st, 0.0, -ct];
-        let dey_dt = [sp * ct, 0.0, -sp * st];
+        let [ex, ey, dex_dt, dey_dt] = side_axes(tr, n, s);
         for d in 0..3 {
             p[d] += pt.d * a.u[d] + pt.ox * ex[d] + pt.oy * ey[d];
             jac[s][d] = pt.d * a.ut[d] + pt.ox * dex_dt[d] + pt.oy * dey_dt[d];
@@ -401,19 +402,48 @@ impl<const Q: usize> Body25<Q> {
         PointKin25 { p, jac, v }
     }
 
+    /// Position and velocity of a body point (what [`Body25::kin`] gives without the Jacobian).
+    #[inline]
+    pub fn pos_vel(&self, pt: &Point25, tr: &Trig25<Q>, w: &SVector<f64, Q>) -> ([f64; 3], [f64; 3]) {
+        let n = self.n();
+        let mut p = [0.0; 3];
+        let mut v = [0.0; 3];
+        for j in 0..pt.seg {
+            let a = axes(tr, n, j);
+            let l = self.lengths[j];
+            let (wt, wp) = (l * w[j], l * w[n + j]);
+            for d in 0..3 {
+                p[d] += l * a.u[d];
+                v[d] += a.ut[d] * wt + a.up[d] * wp;
+            }
+        }
+        let s = pt.seg;
+        let a = axes(tr, n, s);
+        let [ex, ey, dex_dt, dey_dt] = side_axes(tr, n, s);
+        let (wt, wp) = (w[s], w[n + s]);
+        for d in 0..3 {
+            p[d] += pt.d * a.u[d] + pt.ox * ex[d] + pt.oy * ey[d];
+            v[d] += (pt.d * a.ut[d] + pt.ox * dex_dt[d] + pt.oy * dey_dt[d]) * wt + (pt.d * a.up[d] + pt.oy * a.u[d]) * wp;
+        }
+        (p, v)
+    }
+
     /// Switching function of element `i`: positive while it transmits force.
     #[inline]
     pub fn switching(&self, i: usize, t: f64, tr: &Trig25<Q>, w: &SVector<f64, Q>) -> f64 {
         if i < self.walls.len() {
             let wl = &self.walls[i];
-            let kn = self.kin(&wl.point, tr, w);
-            let delta = dot(&wl.nu, &kn.p) - wl.reach_m;
-            let rate = dot(&wl.nu, &kn.v);
+            let (p, v) = self.pos_vel(&wl.point, tr, w);
+            let delta = dot(&wl.nu, &p) - wl.reach_m;
+            let rate = dot(&wl.nu, &v);
             delta.min(wl.k * delta + wl.c * rate)
         } else {
             let b = self.belt.as_ref().expect("element index in range");
-            let (eps, ld, _, _, _) = self.belt_stretch(b, t, tr, w);
-            eps.min(b.k * eps + b.c * ld)
+            let (p, v) = self.pos_vel(&b.point, tr, w);
+            let dx = [p[0] - b.anchor[0], p[1] - b.anchor[1], p[2] - b.anchor[2]];
+            let l = dot(&dx, &dx).sqrt();
+            let eps = l - b.rest_m + retraction(&b.table, t);
+            eps.min(b.k * eps + b.c * (dot(&dx, &v) / l))
         }
     }
 
@@ -538,28 +568,33 @@ impl<const Q: usize> Body25<Q> {
     }
 }
 
-/// Solve `m x = r` for a symmetric positive definite `m`: an in-place Cholesky factorisation
-/// (the mass matrix is SPD; Gaussian elimination where rounding makes a pivot non-positive).
+/// Solve `m x = r` for a symmetric positive definite `m`: an in-place `L D L^T` factorisation
+/// (no square roots; one division per column), Gaussian elimination where rounding makes a pivot
+/// non-positive (the mass matrix is SPD).
 #[inline]
 pub fn solve<const Q: usize>(m: SMatrix<f64, Q, Q>, r: SVector<f64, Q>) -> SVector<f64, Q> {
+    // l[(i, k)], i > k: the unit lower factor; dinv[j] = 1 / D_j.
     let mut l = m;
+    let mut dinv = [0.0f64; Q];
     for j in 0..Q {
-        let mut d = l[(j, j)];
+        // l[(j, k)] holds L_jk D_k until row j is finished; turn it into L_jk.
+        let mut d = m[(j, j)];
         for k in 0..j {
-            d -= l[(j, k)] * l[(j, k)];
+            let ljk_d = l[(j, k)];
+            let ljk = ljk_d * dinv[k];
+            d -= ljk * ljk_d;
+            l[(j, k)] = ljk;
         }
         if d.is_nan() || d <= 0.0 {
             return crate::model::solve_spd(m, r);
         }
-        let d = d.sqrt();
-        l[(j, j)] = d;
-        let inv = 1.0 / d;
+        dinv[j] = 1.0 / d;
         for i in (j + 1)..Q {
-            let mut s = l[(i, j)];
+            let mut s = m[(i, j)];
             for k in 0..j {
                 s -= l[(i, k)] * l[(j, k)];
             }
-            l[(i, j)] = s * inv;
+            l[(i, j)] = s; // L_ij D_j
         }
     }
     let mut x = r;
@@ -568,14 +603,14 @@ pub fn solve<const Q: usize>(m: SMatrix<f64, Q, Q>, r: SVector<f64, Q>) -> SVect
         for k in 0..i {
             s -= l[(i, k)] * x[k];
         }
-        x[i] = s / l[(i, i)];
+        x[i] = s;
     }
     for i in (0..Q).rev() {
-        let mut s = x[i];
+        let mut s = x[i] * dinv[i];
         for k in (i + 1)..Q {
             s -= l[(k, i)] * x[k];
         }
-        x[i] = s / l[(i, i)];
+        x[i] = s;
     }
     x
 }
