@@ -42,4 +42,22 @@ fn the_matched_combined_series_chooses_the_coupled_body() {
         assert!(v[0].as_f64().unwrap() >= 0.85, "{ch}: share {}", v[0]);
     }
     assert!(std::fs::read_to_string(dir.path().join("compare.csv")).unwrap().lines().count() >= 4);
+    // The 2.5D base fits started from the planes-apart fit (each plane's gains and Tr).
+    for id in c["trials"].as_object().unwrap().keys() {
+        let w: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("planes-apart-as-2.5d").join(format!("{id}.json"))).unwrap()).unwrap();
+        let sag: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("planes-apart").join(format!("{id}.sagittal.json"))).unwrap()).unwrap();
+        assert_eq!(w["controller"]["gains"]["sagittal"], sag["controller"]["gains"], "{id}");
+        assert_eq!(w["controller"]["reaction_time_s"]["sagittal"], sag["controller"]["reaction_time_s"], "{id}");
+    }
+    // The population pass of the chosen structure: its fits are what `make run` uses; no trial's
+    // cost rises by more than the pass's 1 % and no parameter is left at a bound that was not.
+    assert_eq!(c["chosen_fits_dir"], "chosen");
+    let pass = by("coupled (population pass)");
+    assert_eq!(pass["fits_dir"], "chosen");
+    assert!(pass["at_bound_fraction"].as_f64().unwrap() <= by("coupled")["at_bound_fraction"].as_f64().unwrap());
+    for id in c["trials"].as_object().unwrap().keys() {
+        assert!(cost("chosen", id) <= cost("coupled", id) * 1.01 + 1e-12, "{id}: {} against {}", cost("chosen", id), cost("coupled", id));
+    }
 }

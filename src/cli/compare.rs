@@ -118,7 +118,11 @@ pub fn run(args: Args) -> Result<()> {
                 k.trials_best,
                 k.median_cost,
                 shares.join("; "),
-                if k.name == c.chosen { "   <- chosen" } else { "" }
+                match (k.name == c.chosen, c.chosen_fits_dir.is_some(), k.name.ends_with(crate::compare::combined::PASS_SUFFIX)) {
+                    (true, true, _) => "   (chosen; selection fit)",
+                    (true, false, _) | (_, _, true) => "   <- chosen",
+                    _ => "",
+                }
             );
         }
         for (name, d, better, taken) in &c.steps {

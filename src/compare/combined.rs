@@ -93,6 +93,11 @@ pub struct CombinedComparison {
     /// for a shard.
     #[serde(default)]
     pub final_delta_bic_vs_planes_apart: Option<f64>,
+    /// The folder (in the comparison's) of the chosen 2.5D structure's final fits: its
+    /// population pass ([`super::CHOSEN_DIR`]); `None` when planes-apart is chosen (its fits are
+    /// under `planes-apart/`) or for a shard.
+    #[serde(default)]
+    pub chosen_fits_dir: Option<String>,
     /// Per trial: the base candidates' BIC, in [`CANDIDATES`] order.
     pub trials: BTreeMap<String, Vec<f64>>,
 }
@@ -201,6 +206,23 @@ fn write_planes_apart_warm(fits: &[crate::fit::TrialFit], dir: &Path) -> Result<
         crate::io::write_json_atomic(&dir.join(format!("{id}.json")), &m)?;
     }
     Ok(())
+}
+
+/// The name suffix of the chosen structure's population pass among the candidates.
+pub const PASS_SUFFIX: &str = " (population pass)";
+
+/// The population of a 2.5D structure's fits of the trials `ids` (their files in `dir`).
+fn population_of(dir: &Path, ids: &[String]) -> Result<crate::fit::Population> {
+    let mut recs = Vec::new();
+    for id in ids {
+        let f = dir.join(format!("{id}.json"));
+        let text = std::fs::read_to_string(&f).map_err(|e| Error::io(&f, e))?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Invalid(format!("{}: {e}", f.display())))?;
+        let rec: crate::fit::FitRecord<crate::modelfile::combined::CombinedTag> =
+            serde_json::from_value(v["fit"].clone()).map_err(|e| Error::Invalid(format!("{}: fit block: {e}", f.display())))?;
+        recs.push(rec);
+    }
+    Ok(crate::fit::Population::of_records(&recs))
 }
 
 /// A 2.5D structure: one fit per trial, rated.
@@ -357,6 +379,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
     let mut chosen = base_i;
     let mut steps = Vec::new();
     let mut final_delta = None;
+    let mut chosen_dir = None;
     if base.shard.is_none() {
         // Forward selection from the better 2.5D structure, also when the planes-apart fit won
         // the base round: the bare kernels lack what the planar selection would add to it.
@@ -427,6 +450,24 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
         let delta = last[1].values().sum::<f64>() - last[0].values().sum::<f64>();
         final_delta = Some(delta);
         chosen = if delta < 0.0 { parent } else { 0 };
+        if chosen != 0 {
+            // The population pass of the chosen structure (as the planar comparison's): from
+            // each trial's own fit, the parameters it put at a search bound held at the median
+            // of the trials that determine them where the trial's BIC supports it.
+            let name = fitted[chosen].name.clone();
+            let from = base.out_dir.join(&name);
+            let mut opts = opts_for(super::CHOSEN_DIR);
+            opts.settings.free = current.iter().flat_map(|&i| MECHANISMS[i].1.iter().map(|(p, b)| FreeParam { path: (*p).into(), bounds: *b })).collect();
+            opts.settings.population = Some(population_of(&from, &ids)?);
+            opts.settings.warm_from = Some(from);
+            let per = fit_25d(ds, &opts, &template_with(&kname, &current), &format!("{name} (population pass)"), obs)?;
+            let pass = Fitted { name: format!("{name}{PASS_SUFFIX}"), per };
+            let b = bics(&[&fitted[chosen], &pass])?;
+            let better = ids.iter().filter(|id| b[1][*id] < b[0][*id]).count();
+            cand_bic.push((b[1].values().sum(), better, b[0].values().sum()));
+            fitted.push(pass);
+            chosen_dir = Some(super::CHOSEN_DIR.to_string());
+        }
     }
     let median = |mut v: Vec<f64>| {
         v.sort_by(|a, b| a.total_cmp(b));
@@ -461,7 +502,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
                     .collect(),
                 rated_0_8,
                 at_bound_fraction: per.values().map(|t| t.at_bound).sum::<usize>() as f64 / params.max(1) as f64,
-                fits_dir: f.name.clone(),
+                fits_dir: if f.name.ends_with(PASS_SUFFIX) { super::CHOSEN_DIR.to_string() } else { f.name.clone() },
             }
         })
         .collect();
@@ -472,6 +513,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
         steps,
         chosen: fitted[chosen].name.clone(),
         final_delta_bic_vs_planes_apart: final_delta,
+        chosen_fits_dir: chosen_dir,
         trials,
     };
     if base.shard.is_none() {

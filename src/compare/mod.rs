@@ -404,7 +404,8 @@ pub fn chosen_combined(dir: &Path) -> Result<Option<ChosenCombined>> {
         .into_iter()
         .flat_map(|f| f.iter().map(|(p, b)| crate::fit::free::FreeParam { path: (*p).into(), bounds: *b }))
         .collect();
-    Ok(Some(ChosenCombined { name: comparison.chosen.clone(), fits_dir: base.join(&comparison.chosen), free, comparison }))
+    let fits_dir = base.join(comparison.chosen_fits_dir.as_deref().unwrap_or(&comparison.chosen));
+    Ok(Some(ChosenCombined { name: comparison.chosen.clone(), fits_dir, free, comparison }))
 }
 
 /// Mechanisms not offered: (name, reason).

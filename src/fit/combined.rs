@@ -223,8 +223,6 @@ fn fit_job_q<const Q: usize>(job: &CombinedJob, settings: &FitSettings, dataset_
     };
     let warm_units: Vec<Vec<f64>> =
         job.warm.iter().map(|w| warm_values(w).iter().enumerate().map(|(i, &v)| problem.space.unit(i, v).clamp(0.0, 1.0)).collect()).collect();
-    let (opt, stand_in) = optimize::optimize_dense(&problem, &settings.optimizer, seed, &warm_units)
-        .map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
     let snap = |mut v: Vec<f64>| {
         let first = lay.names().len() - lay.free().len();
         for (i, f) in lay.free().iter().enumerate() {
@@ -232,21 +230,36 @@ fn fit_job_q<const Q: usize>(job: &CombinedJob, settings: &FitSettings, dataset_
         }
         v
     };
-    let mut values = snap(problem.space.values(&opt.unit));
-    let mut ev = problem.evaluate_values(&values);
-    // Never above a warm start (a simpler structure nested in this one): its own values as they are.
-    for w in &job.warm {
-        let v = snap(warm_values(w));
-        let inside = v.iter().enumerate().all(|(i, &x)| (-1e-9..=1.0 + 1e-9).contains(&problem.space.unit(i, x)));
-        if inside {
-            let e = problem.evaluate_values(&v);
-            if problem.cost_of(&e) < problem.cost_of(&ev) {
-                (values, ev) = (v, e);
-            }
+    let (values, ev, held, stand_in) = match (&settings.population, job.warm.first()) {
+        // The population pass (as the planar fit's): from the trial's own fit of this structure.
+        (Some(pop), Some(w)) => {
+            let (v, e, h) = super::held_optimum_from(&problem, pop, snap(warm_values(w)), &super::at_bound_names(w.fit.as_ref()));
+            (v, e, h, None)
         }
-    }
+        _ => {
+            let (opt, stand_in) = optimize::optimize_dense(&problem, &settings.optimizer, seed, &warm_units)
+                .map_err(|e| Error::Invalid(format!("{}: optimiser failed: {e}", job.trial.id)))?;
+            let mut values = snap(problem.space.values(&opt.unit));
+            let mut ev = problem.evaluate_values(&values);
+            // Never above a warm start (a simpler structure nested in this one): its own values as they are.
+            for w in &job.warm {
+                let v = snap(warm_values(w));
+                let inside = v.iter().enumerate().all(|(i, &x)| (-1e-9..=1.0 + 1e-9).contains(&problem.space.unit(i, x)));
+                if inside {
+                    let e = problem.evaluate_values(&v);
+                    if problem.cost_of(&e) < problem.cost_of(&ev) {
+                        (values, ev) = (v, e);
+                    }
+                }
+            }
+            (values, ev, Vec::new(), stand_in)
+        }
+    };
     let unit: Vec<f64> = values.iter().enumerate().map(|(i, &v)| problem.space.unit(i, v).clamp(0.0, 1.0)).collect();
-    let ident = identify::identify(&problem, &unit, &names);
+    let mut ident = identify::identify(&problem, &unit, &names);
+    if let Some(pop) = &settings.population {
+        super::mark_held(&mut ident.parameters, &held, pop);
+    }
     let cost = problem.cost_of(&ev);
     let channels = channel_fits(&problem, &ev, job.onset_s);
     let mut model = job.template.clone();
@@ -278,11 +291,18 @@ fn fit_job_q<const Q: usize>(job: &CombinedJob, settings: &FitSettings, dataset_
         n_simulations: problem.evaluations() + stand_in.map_or(0, |s| s.simulations),
         wall_time_s: start.elapsed().as_secs_f64(),
         optimizer: *o,
-        optimizer_description: format!(
-            "one problem over both planes (the 2.5D model, {} internal model): {}",
-            job.template.controller.internal_model.as_str(),
-            optimize::describe_dense(o, false, stand_in)
-        ),
+        optimizer_description: match &settings.population {
+            Some(_) => format!(
+                "one problem over both planes (the 2.5D model, {} internal model); population pass: from the trial's own fit (the warm start), each parameter it put at a search bound held, one at a time, at the median of the trials that determine it and the rest polished by the bounded, re-weighted Levenberg-Marquardt (30 Jacobians), kept where the trial's cost rises by at most 1 % and its BIC over the angle channels does not rise (held: {})",
+                job.template.controller.internal_model.as_str(),
+                if held.is_empty() { "none".to_string() } else { held.iter().map(|&i| names[i].as_str()).collect::<Vec<_>>().join(", ") }
+            ),
+            None => format!(
+                "one problem over both planes (the 2.5D model, {} internal model): {}",
+                job.template.controller.internal_model.as_str(),
+                optimize::describe_dense(o, false, stand_in)
+            ),
+        },
         bounds: settings.bounds,
         seed: settings.seed,
         hash: job.hash.clone(),
@@ -343,6 +363,8 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions, template: &CombinedFile) -> 
                 let rec = m.fit.take();
                 // The warm file's numbers, not its wall time, enter the hash.
                 warm_bytes.extend_from_slice(serde_json::to_string(&(&m, rec.as_ref().and_then(|r| r.get("cost")))).unwrap_or_default().as_bytes());
+                // Its `fit` block stays: the population pass reads which parameters were at a bound.
+                m.fit = rec;
                 // A warm start with a `Tr` per plane on a structure with one: a start from each.
                 match (m.controller.reaction_time_s, t.controller.reaction_time_s) {
                     (ReactionTime::PerPlane { sagittal, lateral }, ReactionTime::Both(_)) => {

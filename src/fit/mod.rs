@@ -96,9 +96,14 @@ pub struct Population {
 impl Population {
     /// The population of `fits` (one structure's fits of a dataset's trials).
     pub fn of(fits: &[TrialFit]) -> Population {
+        Population::of_records(fits.iter().map(|f| &f.record))
+    }
+
+    /// The population of one structure's fit records of a dataset's trials (planar or 2.5D).
+    pub fn of_records<'a, P: 'a>(records: impl IntoIterator<Item = &'a FitRecord<P>>) -> Population {
         let mut by: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
-        for f in fits {
-            for p in &f.record.parameters {
+        for r in records {
+            for p in &r.parameters {
                 if !p.at_bound && p.value.is_finite() {
                     by.entry(p.name.clone()).or_default().push(p.value);
                 }
@@ -136,11 +141,26 @@ pub const POPULATION_COST_SLACK: f64 = 0.01;
 /// free fit's effective sample sizes) is at most the free fit's, which has the parameter more.
 /// Returns the values, their evaluation and the held parameters' indices.
 fn held_optimum<const N: usize>(problem: &TrialProblem<N>, pop: &Population, warm: &ModelFile, job: &Job) -> (Vec<f64>, problem::Evaluation, Vec<usize>) {
+    let v0 = problem.space.layout.pack_model_or(warm, &job.template);
+    held_optimum_from(problem, pop, v0, &at_bound_names(warm.fit.as_ref()))
+}
+
+/// The parameters a fit file's `fit` block marks `at_bound`.
+pub(crate) fn at_bound_names(fit: Option<&serde_json::Value>) -> Vec<String> {
+    let Some(params) = fit.and_then(|f| f.get("parameters")).and_then(|p| p.as_array()) else { return Vec::new() };
+    params.iter().filter(|p| p.get("at_bound").and_then(|b| b.as_bool()) == Some(true)).filter_map(|p| p.get("name")?.as_str().map(String::from)).collect()
+}
+
+/// [`held_optimum`] from the trial's own fit's values `v0` (in the problem's layout) and the
+/// names of the parameters it put at a search bound: planar and 2.5D fits alike.
+pub(crate) fn held_optimum_from<const N: usize>(
+    problem: &TrialProblem<N>,
+    pop: &Population,
+    v0: Vec<f64>,
+    at_bound: &[String],
+) -> (Vec<f64>, problem::Evaluation, Vec<usize>) {
     let lay = &problem.space.layout;
-    let v0 = lay.pack_model_or(warm, &job.template);
     let ev0 = problem.evaluate_values(&v0);
-    let rec: Option<FitRecord> = warm.fit.clone().and_then(|f| serde_json::from_value(f).ok());
-    let at_bound: Vec<String> = rec.map(|r| r.parameters.iter().filter(|p| p.at_bound).map(|p| p.name.clone()).collect()).unwrap_or_default();
     let hold: Vec<usize> = (0..lay.len()).filter(|&i| at_bound.contains(&lay.names()[i]) && pop.quantiles.contains_key(&lay.names()[i])).collect();
     // The angle channels' BIC, with the free fit's effective sample sizes for every point.
     let angles = |ev: &problem::Evaluation| -> Vec<Vec<f64>> {
@@ -175,6 +195,17 @@ fn held_optimum<const N: usize>(problem: &TrialProblem<N>, pop: &Population, war
         }
     }
     (best_v, best_ev, held)
+}
+
+/// The parameters the population pass held (`held`, indices in the layout): no longer at a
+/// bound or identified, `population`, their interval the population's 16-84 % range.
+pub(crate) fn mark_held(params: &mut [identify::ParameterReport], held: &[usize], pop: &Population) {
+    for &i in held {
+        let p = &mut params[i];
+        let q = pop.quantiles[&p.name];
+        (p.at_bound, p.at_limit, p.identified, p.population) = (false, false, false, true);
+        (p.lower_95, p.upper_95) = (q[0].min(p.value), q[2].max(p.value));
+    }
 }
 
 impl FitSettings {
@@ -507,12 +538,7 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
     let unit: Vec<f64> = values.iter().enumerate().map(|(i, &v)| problem.space.unit(i, v).clamp(0.0, 1.0)).collect();
     let mut ident = identify::identify(&problem, &unit, &names);
     if let Some(pop) = &settings.population {
-        for &i in &held {
-            let p = &mut ident.parameters[i];
-            let q = pop.quantiles[&p.name];
-            (p.at_bound, p.at_limit, p.identified, p.population) = (false, false, false, true);
-            (p.lower_95, p.upper_95) = (q[0].min(p.value), q[2].max(p.value));
-        }
+        mark_held(&mut ident.parameters, &held, pop);
     }
     let cost = problem.cost_of(&ev);
     let channels = channel_fits(&problem, &ev, job.onset_s);
