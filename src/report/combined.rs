@@ -215,12 +215,17 @@ fn structures_section(h: &mut String, c: &CombinedComparison) {
         chans.iter().map(|n| format!("<th>{} ISO &ge; 0.8</th>", esc(n))).collect::<String>()
     );
     for k in &c.candidates {
-        let chosen = k.name == c.chosen;
+        let pass = k.name.ends_with(crate::compare::combined::PASS_SUFFIX);
+        let mark = match (k.name == c.chosen, pass) {
+            (true, _) if c.chosen_fits_dir.is_some() => " (chosen; selection fit)",
+            (true, _) | (_, true) => " <b>(chosen)</b>",
+            _ => "",
+        };
         let _ = write!(
             h,
             "<tr><td>{}{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{:+.1}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>",
             esc(&k.name),
-            if chosen { " <b>(chosen)</b>" } else { "" },
+            mark,
             k.n_parameters,
             f(k.bic, 1),
             k.delta_bic,
