@@ -381,3 +381,90 @@ fn controller_fmu_coupled_across_tp_with_left_limit_reproduces_simulate_of_the_b
     assert!(left < 1e-5, "{left} deg");
     assert!(right > 5e-3, "without left_limit the step ending at tp is wrong: {right} deg");
 }
+
+#[test]
+fn combined_occupant_fmu_validates_and_reproduces_simulate() {
+    use occufit::modelfile::AnyModel;
+    // The 2.5D fixture with every block (passive joints, tilted backrest and bolsters, belt with
+    // a 3D anchor, delay, two lags, reference weights) under its braking-while-steering pulse.
+    let case = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/combined/all_coupled");
+    let l = occufit::cli::simulate::read_loads(&case.join("pulse.csv")).unwrap();
+    // The onset given, as a fit file has it: FMPy's communication points are samples of their
+    // own to an online detector (interpolated between the pulse's), which would see the onset
+    // up to a communication step earlier than `occufit simulate` on the pulse's samples.
+    let mut json: Value = serde_json::from_str(&std::fs::read_to_string(case.join("model.json")).unwrap()).unwrap();
+    json["controller"]["onset_s"] = json!(l.detect_onset().unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("combined.json");
+    std::fs::write(&model, json.to_string()).unwrap();
+    let AnyModel::Combined(m) = AnyModel::load(&model).unwrap() else { panic!("not a combined model") };
+    let fmu = dir.path().join("combined.fmu");
+    let out = Command::new(env!("CARGO_BIN_EXE_occufit")).args(["fmu", "--kind", "occupant", "--model"]).arg(&model).arg("--out").arg(&fmu).output().unwrap();
+    assert!(out.status.success(), "occufit fmu: {}", String::from_utf8_lossy(&out.stderr));
+    let problems: Vec<String> = serde_json::from_str(&py(&["validate", fmu.to_str().unwrap()])).unwrap();
+    assert!(problems.is_empty(), "{problems:?}");
+    let ts = &l.x.time_s;
+    let (ax, ay) = (&l.x.a_h_mps2, &l.y.a_h_mps2);
+    // FMPy's slave API at the pulse's sample times with both inputs' forward derivatives: the
+    // FMU continues occufit's own 2.5D integrator over the same samples, equal to rounding.
+    let steps: Vec<Value> = (0..ts.len())
+        .map(|i| {
+            let (h, dx, dy) = if i + 1 < ts.len() {
+                let h = ts[i + 1] - ts[i];
+                (h, (ax[i + 1] - ax[i]) / h, (ay[i + 1] - ay[i]) / h)
+            } else {
+                (0.0, 0.0, 0.0)
+            };
+            json!({"t": ts[i], "set": {"accel_x_mps2": ax[i], "accel_y_mps2": ay[i]}, "der": {"accel_x_mps2": dx, "accel_y_mps2": dy}, "h": h})
+        })
+        .collect();
+    let spec = dir.path().join("steps.json");
+    std::fs::write(&spec, json!({"start": ts[0], "steps": steps}).to_string()).unwrap();
+    let got: Vec<Value> = serde_json::from_str(&py(&["slave", fmu.to_str().unwrap(), spec.to_str().unwrap()])).unwrap();
+    let want = occufit::sim::combined::simulate(&m, &l, ts, &SimOptions::default()).unwrap();
+    assert_eq!(want.columns, ["torso_pitch_deg", "torso_roll_deg", "head_pitch_deg", "head_roll_deg"]);
+    let belt = want.belt_force_kn.as_ref().unwrap();
+    let peak = belt.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let roll = want.angles_deg[1].iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    assert!(peak > 0.05 && roll > 1.0, "the pulse must load the belt ({peak} kN) and roll the torso ({roll} deg)");
+    let (mut worst, mut worst_belt) = (0.0f64, 0.0f64);
+    for (i, o) in got.iter().enumerate() {
+        for (k, c) in want.columns.iter().enumerate() {
+            worst = worst.max((o[c].as_f64().unwrap_or_else(|| panic!("no output {c}")) - want.angles_deg[k][i]).abs());
+        }
+        worst_belt = worst_belt.max((o["belt_force_kN"].as_f64().expect("a belt_force_kN output") - belt[i]).abs());
+    }
+    eprintln!("combined occupant FMU, every block, slave API at the samples: {worst:.2e} deg, belt {worst_belt:.2e} kN (peak {peak:.3})");
+    assert!(worst < 1e-9 && worst_belt < 1e-9, "{worst} deg, {worst_belt} kN");
+
+    // simulate_fmu with the pulse as its input table at 5 ms (inputs extrapolated from the
+    // previous communication point: exact at the samples, which end linear pieces): `occufit
+    // simulate` at a 5 ms step to rounding of its steps' order, and at its default 10 ms within
+    // that step's own discretisation error, as the planar test above.
+    let mut csv = String::from("time_s,accel_x_mps2,accel_y_mps2\n");
+    for i in 0..ts.len() {
+        csv.push_str(&format!("{:?},{:?},{:?}\n", ts[i], ax[i], ay[i]));
+    }
+    let pulse_csv = dir.path().join("pulse.csv");
+    std::fs::write(&pulse_csv, csv).unwrap();
+    let text = py(&["simulate", fmu.to_str().unwrap(), pulse_csv.to_str().unwrap(), "0.005"]);
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap_or_else(|| panic!("no column {n} in {header:?}"));
+    let fine = occufit::sim::combined::simulate(&m, &l, ts, &SimOptions { max_step_s: 0.005, ..SimOptions::default() }).unwrap();
+    let fine_belt = fine.belt_force_kn.as_ref().unwrap();
+    let (mut w2, mut wb2, mut w5, mut wb5) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for (i, &t) in ts.iter().enumerate() {
+        let r = rows.iter().find(|r| (r[0] - t).abs() < 1e-9).unwrap_or_else(|| panic!("no FMU output at {t}"));
+        for (k, c) in want.columns.iter().enumerate() {
+            w2 = w2.max((r[col(c)] - want.angles_deg[k][i]).abs());
+            w5 = w5.max((r[col(c)] - fine.angles_deg[k][i]).abs());
+        }
+        wb2 = wb2.max((r[col("belt_force_kN")] - belt[i]).abs());
+        wb5 = wb5.max((r[col("belt_force_kN")] - fine_belt[i]).abs());
+    }
+    eprintln!("combined simulate_fmu, every block, 5 ms: {w2:.2e} deg, belt {wb2:.2e} kN from occufit simulate; {w5:.2e} deg, {wb5:.2e} kN at its 5 ms step");
+    assert!(w5 < 1e-4 && wb5 < 1e-3 * peak, "{w5} deg, {wb5} kN at the same step");
+    assert!(w2 < 3e-3 && wb2 < 0.01 * peak, "{w2} deg, {wb2} kN");
+}

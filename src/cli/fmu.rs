@@ -7,7 +7,7 @@ use std::path::PathBuf;
 /// Arguments of `occufit fmu`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Model file (JSON), e.g. a fit file; default: the built-in sagittal model
+    /// Model file (JSON), planar or combined (`"plane": "combined"`), e.g. a fit file; default: the built-in sagittal model
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// The component: `controller` (angles and rates in, joint torques out) or `occupant`
@@ -21,7 +21,10 @@ pub struct Args {
 
 /// Run `occufit fmu`.
 pub fn run(args: Args) -> Result<()> {
-    let model = super::simulate::load_model(args.model.as_deref())?;
+    let model = match args.model.as_deref() {
+        Some(p) => crate::modelfile::AnyModel::load(p)?,
+        None => crate::modelfile::AnyModel::Planar(crate::modelfile::ModelFile::default_for(crate::signal::Plane::Sagittal)),
+    };
     write_fmu(&model, args.kind, &args.out)?;
     eprintln!("occufit fmu: wrote {} ({} FMU, FMI 2.0 co-simulation, linux64)", args.out.display(), args.kind.as_str());
     Ok(())

@@ -10,8 +10,8 @@
 #![allow(unsafe_code)]
 
 use super::{variables, Causality, FmuInfo, Kind};
-use crate::modelfile::ModelFile;
-use crate::serve::stepper::{controller_from_model, occupant_from_model, Accel, Side, StepOptions, SteppingController, SteppingOccupant};
+use crate::modelfile::AnyModel;
+use crate::serve::stepper::{controller_from_any, occupant_from_any, Accel, Side, StepOptions, SteppingController, SteppingOccupant};
 use std::ffi::{c_char, c_int, c_uint, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
@@ -54,7 +54,7 @@ pub struct Instance {
     name: CString,
     logger: Logger,
     env: *mut c_void,
-    model: ModelFile,
+    model: AnyModel,
     kind: Kind,
     n_inputs: usize,
     values: Vec<f64>,
@@ -100,7 +100,7 @@ impl Instance {
         if info.guid != guid {
             return Err(format!("GUID {guid} does not match this FMU's {}", info.guid));
         }
-        let model = ModelFile::load(&dir.join("model.json")).map_err(|e| e.to_string())?;
+        let model = AnyModel::load(&dir.join("model.json")).map_err(|e| e.to_string())?;
         let vars = variables(&model, info.kind).map_err(|e| e.to_string())?;
         let n_inputs = vars.iter().filter(|v| v.causality == Causality::Input).count();
         Ok(Instance {
@@ -130,8 +130,8 @@ impl Instance {
 
     fn start(&mut self) -> Result<(), String> {
         let comp = match self.kind {
-            Kind::Controller => Component::Controller(controller_from_model(&self.model, &StepOptions::default()).map_err(|e| e.to_string())?),
-            Kind::Occupant => Component::Occupant(occupant_from_model(&self.model, &StepOptions::default()).map_err(|e| e.to_string())?),
+            Kind::Controller => Component::Controller(controller_from_any(&self.model, &StepOptions::default()).map_err(|e| e.to_string())?),
+            Kind::Occupant => Component::Occupant(occupant_from_any(&self.model, &StepOptions::default()).map_err(|e| e.to_string())?),
         };
         self.component = Some(comp);
         self.time_s = self.start_s;
@@ -165,7 +165,11 @@ impl Instance {
         if !self.dirty || self.kind != Kind::Controller {
             return Ok(());
         }
-        let n = self.model.segments.len();
+        // The coordinates per vector: one per segment, two (theta, psi) in a combined model.
+        let n = match &self.model {
+            AnyModel::Planar(m) => m.segments.len(),
+            AnyModel::Combined(m) => 2 * m.segments.len(),
+        };
         let a = self.accel();
         let (angles, rates) = (self.values[2..2 + n].to_vec(), self.values[2 + n..2 + 2 * n].to_vec());
         // The input after the rates, `left_limit` (variables()).

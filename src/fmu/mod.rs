@@ -13,12 +13,19 @@
 //! - controller: inputs `accel_x_mps2`, `accel_y_mps2`, `<segment>_angle_rad` (absolute, from the
 //!   vehicle vertical), `<segment>_rate_radps`; outputs `<segment>_joint_torque_nm` (the joint
 //!   below that segment, acting on it).
+//!
+//! A combined (2.5D) model: the occupant's outputs are per segment `<segment>_pitch_deg`,
+//! `<segment>_roll_deg` (then `belt_force_kN`); the controller's inputs the coordinates
+//! `<segment>_theta_rad` (every segment), `<segment>_psi_rad`, then their rates
+//! `<segment>_theta_rate_radps`, `<segment>_psi_rate_radps`, its outputs
+//! `<segment>_pitch_joint_torque_nm` (every segment), then `<segment>_roll_joint_torque_nm`.
 
 pub mod capi;
 
 use crate::error::{Error, Result};
-use crate::modelfile::ModelFile;
-use crate::serve::stepper::{model_hash, occupant_from_model, StepOptions};
+use crate::modelfile::AnyModel;
+use crate::serve::stepper::{model_hash_any, occupant_from_any, StepOptions};
+use crate::serve::stepper_combined::{coordinate_names, rate_names, torque_names};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -81,7 +88,7 @@ pub struct FmuInfo {
 }
 
 /// The variables of an FMU of `kind` for `model`, in value-reference order.
-pub fn variables(model: &ModelFile, kind: Kind) -> Result<Vec<Variable>> {
+pub fn variables(model: &AnyModel, kind: Kind) -> Result<Vec<Variable>> {
     let inp = |name: String, unit, description: String| Variable { name, causality: Causality::Input, unit, description };
     let out = |name: String, unit, description: String| Variable { name, causality: Causality::Output, unit, description };
     let mut v = vec![
@@ -90,21 +97,55 @@ pub fn variables(model: &ModelFile, kind: Kind) -> Result<Vec<Variable>> {
     ];
     match kind {
         Kind::Occupant => {
-            let occ = occupant_from_model(model, &StepOptions::default())?;
+            let occ = occupant_from_any(model, &StepOptions::default())?;
             let mut columns = occ.columns();
-            if model.belt.is_some() {
+            let belt = match model {
+                AnyModel::Planar(m) => m.belt.is_some(),
+                AnyModel::Combined(m) => m.belt.is_some(),
+            };
+            if belt {
                 columns.push("belt_force_kN".into());
             }
             for c in columns {
                 let (unit, d) = if c.ends_with("_kN") {
                     ("kN", "belt tension")
+                } else if matches!(model, AnyModel::Combined(_)) {
+                    (
+                        "deg",
+                        "relative angle: change of the segment axis' angle projected into the vehicle plane (pitch: x-z, roll: y-z) from the initial posture",
+                    )
                 } else {
                     ("deg", "relative angle: change of the absolute segment angle from the initial posture")
                 };
                 v.push(out(c, unit, d.into()));
             }
         }
+        Kind::Controller if matches!(model, AnyModel::Combined(_)) => {
+            let AnyModel::Combined(m) = model else { unreachable!("matched above") };
+            crate::serve::stepper_combined::controller_from_combined(m, &StepOptions::default())?;
+            for c in coordinate_names(m) {
+                let d = if c.ends_with("_theta_rad") {
+                    "absolute pitch theta (combined.md: first about the vehicle y axis, forward positive)"
+                } else {
+                    "absolute roll psi (combined.md: then about the rotated x axis, to the occupant's right positive)"
+                };
+                v.push(inp(c, "rad", d.into()));
+            }
+            for c in rate_names(m) {
+                v.push(inp(c, "rad/s", "rate of the coordinate of the same name".into()));
+            }
+            v.push(left_limit());
+            for c in torque_names(m) {
+                let d = if c.contains("_pitch_") {
+                    "pitch joint torque: the theta rows' generalised torques as the torque of the joint below the segment"
+                } else {
+                    "roll joint torque: the psi rows' generalised torques as the torque of the joint below the segment"
+                };
+                v.push(out(c, "N.m", d.into()));
+            }
+        }
         Kind::Controller => {
+            let AnyModel::Planar(model) = model else { unreachable!("combined matched above") };
             for s in &model.segments {
                 v.push(inp(
                     format!("{}_angle_rad", s.name),
@@ -115,11 +156,7 @@ pub fn variables(model: &ModelFile, kind: Kind) -> Result<Vec<Variable>> {
             for s in &model.segments {
                 v.push(inp(format!("{}_rate_radps", s.name), "rad/s", format!("angular rate of segment {}", s.name)));
             }
-            v.push(inp(
-                LEFT_LIMIT.into(),
-                "1",
-                "0 (start): the torques are the law at the current time; 1: its limit from before it (at the gain switch tp the low gains), for the stage at the end of the importer's step".into(),
-            ));
+            v.push(left_limit());
             for s in &model.segments {
                 v.push(out(
                     format!("{}_joint_torque_nm", s.name),
@@ -132,6 +169,32 @@ pub fn variables(model: &ModelFile, kind: Kind) -> Result<Vec<Variable>> {
     Ok(v)
 }
 
+/// The controller kind's `left_limit` input.
+fn left_limit() -> Variable {
+    Variable {
+        name: LEFT_LIMIT.into(),
+        causality: Causality::Input,
+        unit: "1",
+        description: "0 (start): the torques are the law at the current time; 1: its limit from before it (at the gain switch tp the low gains), for the stage at the end of the importer's step".into(),
+    }
+}
+
+/// `sagittal`, `lateral` or `combined`.
+fn plane_name(model: &AnyModel) -> &'static str {
+    match model {
+        AnyModel::Planar(m) => m.plane.as_str(),
+        AnyModel::Combined(_) => "combined",
+    }
+}
+
+/// The number of segments of either kind of model.
+pub fn segment_count(model: &AnyModel) -> usize {
+    match model {
+        AnyModel::Planar(m) => m.segments.len(),
+        AnyModel::Combined(m) => m.segments.len(),
+    }
+}
+
 fn xml_escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;").replace('\'', "&apos;")
 }
@@ -142,14 +205,14 @@ pub fn model_identifier(kind: Kind) -> String {
 }
 
 /// A GUID made from the model hash and the kind (stable for the same model and kind).
-pub fn guid(model: &ModelFile, kind: Kind) -> String {
-    let h = model_hash(model);
+pub fn guid(model: &AnyModel, kind: Kind) -> String {
+    let h = model_hash_any(model);
     let k = format!("{:016x}", crate::fit::fnv1a(&[h.as_bytes(), kind.as_str().as_bytes(), env!("CARGO_PKG_VERSION").as_bytes()]));
     format!("{{{}-{}-{}-{}-{}}}", &h[..8], &h[8..12], &h[12..16], &k[..4], &k[4..16])
 }
 
 /// `modelDescription.xml` (FMI 2.0, co-simulation).
-pub fn model_description(model: &ModelFile, kind: Kind) -> Result<String> {
+pub fn model_description(model: &AnyModel, kind: Kind) -> Result<String> {
     let vars = variables(model, kind)?;
     let id = model_identifier(kind);
     let mut x = String::new();
@@ -166,9 +229,9 @@ pub fn model_description(model: &ModelFile, kind: Kind) -> Result<String> {
             xml_escape(&format!(
                 "occufit surrogate occupant {} ({} plane, {} segments, model hash {})",
                 kind.as_str(),
-                model.plane.as_str(),
-                model.segments.len(),
-                model_hash(model)
+                plane_name(model),
+                segment_count(model),
+                model_hash_any(model)
             )),
             env!("CARGO_PKG_VERSION")
         ),
@@ -271,11 +334,15 @@ pub fn find_library() -> Result<PathBuf> {
 }
 
 /// Build the FMU archive in memory.
-pub fn build_fmu(model: &ModelFile, kind: Kind, library: &Path) -> Result<Vec<u8>> {
+pub fn build_fmu(model: &AnyModel, kind: Kind, library: &Path) -> Result<Vec<u8>> {
     let md = model_description(model, kind)?;
     let lib = std::fs::read(library).map_err(|e| Error::io(library, e))?;
-    let model_json = serde_json::to_string_pretty(model).map_err(|e| Error::Invalid(e.to_string()))?;
-    let info = FmuInfo { kind, guid: guid(model, kind), model_hash: model_hash(model) };
+    let model_json = match model {
+        AnyModel::Planar(m) => serde_json::to_string_pretty(m),
+        AnyModel::Combined(m) => serde_json::to_string_pretty(m),
+    }
+    .map_err(|e| Error::Invalid(e.to_string()))?;
+    let info = FmuInfo { kind, guid: guid(model, kind), model_hash: model_hash_any(model) };
     let info_json = serde_json::to_string_pretty(&info).map_err(|e| Error::Invalid(e.to_string()))?;
     let mut zw = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
     let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
@@ -294,7 +361,7 @@ pub fn build_fmu(model: &ModelFile, kind: Kind, library: &Path) -> Result<Vec<u8
 }
 
 /// `occufit fmu`: write the FMU atomically.
-pub fn write_fmu(model: &ModelFile, kind: Kind, out: &Path) -> Result<()> {
+pub fn write_fmu(model: &AnyModel, kind: Kind, out: &Path) -> Result<()> {
     let lib = find_library()?;
     let bytes = build_fmu(model, kind, &lib)?;
     crate::io::write_atomic(out, &bytes)

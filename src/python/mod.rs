@@ -518,6 +518,7 @@ fn rate<'py>(py: Python<'py>, reference: &Bound<'py, PyAny>, comparison: &Bound<
 fn fmu(py: Python<'_>, model: Option<&Bound<'_, PyAny>>, kind: &str, path: PathBuf, library: Option<PathBuf>) -> PyResult<String> {
     let (model, _) = model_arg(py, model)?;
     let kind: crate::fmu::Kind = choice(kind, "kind")?;
+    let model = crate::modelfile::AnyModel::Planar(model);
     py.detach(|| match &library {
         Some(lib) => crate::fmu::build_fmu(&model, kind, lib).and_then(|b| crate::io::write_atomic(&path, &b)),
         None => crate::fmu::write_fmu(&model, kind, &path),

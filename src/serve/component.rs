@@ -7,6 +7,7 @@ use crate::error::{Error, Result};
 use crate::signal::Plane;
 use crate::signal::Pulse;
 use crate::signal::{G0_MPS2, ONSET_HOLD_S, ONSET_THRESHOLD_G};
+use crate::sim::SimOptions;
 use nalgebra::SVector;
 use serde::Deserialize;
 
@@ -45,13 +46,33 @@ pub struct StepOptions {
     pub max_switches: Option<u32>,
 }
 
+/// The integrator options of a stepping occupant: `occufit simulate`'s general path (no closed
+/// form) with the session's step bound and switch limit.
+pub(super) fn occupant_sim_options(opts: &StepOptions) -> Result<SimOptions> {
+    let mut sim = SimOptions { allow_fast_path: false, ..SimOptions::default() };
+    if let Some(h) = opts.max_step_s {
+        if !(h.is_finite() && h > 0.0) {
+            return Err(Error::Invalid(format!("max_step_s {h}; expected a positive number of seconds")));
+        }
+        sim.max_step_s = h;
+    }
+    if let Some(n) = opts.max_switches {
+        sim.max_switches = Some(n);
+    }
+    Ok(sim)
+}
+
 /// The maneuver timing as far as it is known.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Timing {
     /// The maneuver onset `t0` (s), given or detected; `None` while not yet detected.
     pub onset_s: Option<f64>,
-    /// The gain switch `tp` (s); `None` while the onset is unknown.
+    /// The gain switch `tp` (s); `None` while the onset is unknown. Of a combined model: the
+    /// `theta` rows' (sagittal) switch.
     pub tp_s: Option<f64>,
+    /// Of a combined model only: the `psi` rows' (lateral) switch (s), equal to `tp_s` with one
+    /// reaction time; `None` for a planar model or while the onset is unknown.
+    pub tp_lateral_s: Option<f64>,
 }
 
 /// The answer of one controller step.
@@ -160,24 +181,41 @@ impl OnsetDetector {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct TimingState {
     pub(super) tr: f64,
+    /// A combined model's lateral `Tr` (the `psi` rows'), s.
+    tr_lateral: Option<f64>,
     detector: OnsetDetector,
     pub(super) timing: Timing,
 }
 
 impl TimingState {
     pub(super) fn new(onset: Option<f64>, tr: f64) -> Self {
-        TimingState { tr, detector: OnsetDetector::default(), timing: Timing { onset_s: onset, tp_s: onset.map(|o| o + tr) } }
+        TimingState {
+            tr,
+            tr_lateral: None,
+            detector: OnsetDetector::default(),
+            timing: Timing { onset_s: onset, tp_s: onset.map(|o| o + tr), tp_lateral_s: None },
+        }
+    }
+    /// A combined model's: `Tr` per plane `[sagittal, lateral]`; the detector is fed
+    /// `max(|a_x|, |a_y|)`.
+    pub(super) fn per_plane(onset: Option<f64>, tr: [f64; 2]) -> Self {
+        let timing = Timing { onset_s: onset, tp_s: onset.map(|o| o + tr[0]), tp_lateral_s: onset.map(|o| o + tr[1]) };
+        TimingState { tr: tr[0], tr_lateral: Some(tr[1]), detector: OnsetDetector::default(), timing }
     }
     pub(super) fn observe(&mut self, t: f64, a_h: f64) {
         if self.timing.onset_s.is_some() {
             return;
         }
         if let Some(o) = self.detector.push(t, a_h) {
-            self.timing = Timing { onset_s: Some(o), tp_s: Some((o + self.tr).max(t)) };
+            self.timing = Timing { onset_s: Some(o), tp_s: Some((o + self.tr).max(t)), tp_lateral_s: self.tr_lateral.map(|l| (o + l).max(t)) };
         }
     }
     pub(super) fn tp(&self) -> f64 {
         self.timing.tp_s.unwrap_or(f64::INFINITY)
+    }
+    /// `[tp_sagittal, tp_lateral]` (infinite while unknown).
+    pub(super) fn tp_per_plane(&self) -> [f64; 2] {
+        [self.tp(), self.timing.tp_lateral_s.or(self.timing.tp_s).unwrap_or(f64::INFINITY)]
     }
 }
 
@@ -224,10 +262,15 @@ impl History {
 }
 
 pub(super) fn check_time(t: f64, hist: &History, what: &str) -> Result<()> {
+    check_time_after(t, hist.committed_last().map(|c| c.0), what)
+}
+
+/// The time rule's check of a new time `t` against the last committed time `last`.
+pub(super) fn check_time_after(t: f64, last: Option<f64>, what: &str) -> Result<()> {
     if !t.is_finite() {
         return Err(Error::Invalid(format!("{what}: time {t} is not a finite number of seconds")));
     }
-    if let Some((tc, _)) = hist.committed_last() {
+    if let Some(tc) = last {
         if t <= tc {
             return Err(Error::Invalid(format!(
                 "{what}: time {t} s is not after the last committed time {tc} s (a time may repeat the previous call's, to re-evaluate it, but not go back further)"
@@ -252,9 +295,15 @@ pub(super) fn advance_history(hist: &mut History, committed: &mut TimingState, p
 
 /// Joint torques from generalised torques: `E_j = tau_j - tau_(j+1)`, so `tau_k = sum_(j>=k) E_j`.
 pub fn joint_torques<const N: usize>(e: &SVector<f64, N>) -> Vec<f64> {
-    let mut tau = vec![0.0; N];
+    joint_torques_of(e.as_slice())
+}
+
+/// [`joint_torques`] of one chain's generalised torques given as a slice (a combined model's
+/// `theta` rows or its `psi` rows).
+pub fn joint_torques_of(e: &[f64]) -> Vec<f64> {
+    let mut tau = vec![0.0; e.len()];
     let mut acc = 0.0;
-    for k in (0..N).rev() {
+    for k in (0..e.len()).rev() {
         acc += e[k];
         tau[k] = acc;
     }

@@ -3,7 +3,7 @@
 //!
 //! Layers: [`component`] (the stepping components' interface and shared state), [`stepper`]
 //! (the stepping controller and occupant, built from a model file; with extension blocks
-//! [`stepper_ext`]),
+//! [`stepper_ext`]; combined 2.5D models [`stepper_combined`]),
 //! [`protocol`] (messages and framing), [`session`] (one connection's state machine),
 //! [`jobs`] (the fit-job queue), [`server`] (listener, threads, limits, shutdown).
 
@@ -13,6 +13,7 @@ pub mod protocol;
 pub mod server;
 pub mod session;
 pub mod stepper;
+pub mod stepper_combined;
 pub mod stepper_ext;
 
 pub use server::{ServeConfig, Server};

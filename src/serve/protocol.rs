@@ -48,9 +48,9 @@ pub struct Hello {
     /// it is the template).
     #[serde(default)]
     pub model: Option<Value>,
-    /// Instead of `model`: the built-in default model of this plane.
+    /// Instead of `model`: the built-in default model of this plane, or the 2.5D one.
     #[serde(default)]
-    pub default_model: Option<crate::signal::Plane>,
+    pub default_model: Option<DefaultModel>,
     /// Overrides the model's `controller.onset_s`, s.
     #[serde(default)]
     pub onset_s: Option<f64>,
@@ -64,6 +64,18 @@ pub struct Hello {
     /// `occufit simulate`).
     #[serde(default)]
     pub max_switches: Option<u32>,
+}
+
+/// A built-in model `hello` can ask for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DefaultModel {
+    /// `occufit model --default --plane sagittal`.
+    Sagittal,
+    /// `occufit model --default --plane lateral`.
+    Lateral,
+    /// `occufit model --default --plane combined`: the two-segment 2.5D model.
+    Combined,
 }
 
 /// Where the controller's demand posture comes from.

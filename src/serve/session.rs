@@ -3,10 +3,11 @@
 //! Nothing here touches the socket: frames come in as bytes, replies go out as JSON values.
 
 use super::jobs::{FitQueue, Sink};
-use super::protocol::{parse_body, Advance, Cancel, DemandPosture, Hello, Mode, ProtoError, Step, Submit, PROTOCOL_VERSION};
-use super::stepper::{controller_from_model, model_hash, occupant_from_model, Accel, StepOptions, SteppingController, SteppingOccupant, Timing};
+use super::protocol::{parse_body, Advance, Cancel, DefaultModel, DemandPosture, Hello, Mode, ProtoError, Step, Submit, PROTOCOL_VERSION};
+use super::stepper::{controller_from_any, model_hash_any, occupant_from_any, Accel, StepOptions, SteppingController, SteppingOccupant, Timing};
+use super::stepper_combined::{coordinate_names, rate_names, torque_names};
 use crate::error::Error;
-use crate::modelfile::ModelFile;
+use crate::modelfile::{AnyModel, CombinedFile, ModelFile};
 use crate::signal::Plane;
 use crate::sim::NO_FINITE_MOTION;
 use serde_json::{json, Map, Value};
@@ -24,9 +25,18 @@ pub struct Limits {
 
 enum State {
     New,
-    Controller { ctrl: Box<dyn SteppingController>, plane: Plane },
-    Occupant { occ: Box<dyn SteppingOccupant>, plane: Plane },
-    Fit { template: Option<Box<ModelFile>> },
+    /// `plane`: the planar model's, `None` for a combined model (both accelerations needed).
+    Controller {
+        ctrl: Box<dyn SteppingController>,
+        plane: Option<Plane>,
+    },
+    Occupant {
+        occ: Box<dyn SteppingOccupant>,
+        plane: Option<Plane>,
+    },
+    Fit {
+        template: Option<Box<ModelFile>>,
+    },
 }
 
 /// A session: the state of one connection.
@@ -57,16 +67,27 @@ fn model_error(e: Error) -> ProtoError {
 fn timing_json(v: &mut Value, t: Timing) {
     v["onset_s"] = json!(t.onset_s);
     v["tp_s"] = json!(t.tp_s);
+    if let Some(l) = t.tp_lateral_s {
+        v["tp_lateral_s"] = json!(l);
+    }
 }
 
-/// The plane's acceleration must be given; the other one is optional.
-fn accel(plane: Plane, x: Option<f64>, y: Option<f64>) -> Result<Accel, ProtoError> {
-    let (need, name) = match plane {
-        Plane::Sagittal => (x, "accel_x_mps2"),
-        Plane::Lateral => (y, "accel_y_mps2"),
+/// The plane's acceleration must be given, the other one is optional; a combined model (`plane`
+/// `None`) needs both.
+fn accel(plane: Option<Plane>, x: Option<f64>, y: Option<f64>) -> Result<Accel, ProtoError> {
+    let needed: &[(Option<f64>, &str)] = match plane {
+        Some(Plane::Sagittal) => &[(x, "accel_x_mps2")],
+        Some(Plane::Lateral) => &[(y, "accel_y_mps2")],
+        None => &[(x, "accel_x_mps2"), (y, "accel_y_mps2")],
     };
-    if need.is_none() {
-        return Err(ProtoError::new("bad_field", format!("missing; a {} model needs {name} (m/s^2)", plane.as_str())).field(name));
+    for &(need, name) in needed {
+        if need.is_none() {
+            let what = match plane {
+                Some(p) => format!("missing; a {} model needs {name} (m/s^2)", p.as_str()),
+                None => format!("missing; a combined model needs both accel_x_mps2 and accel_y_mps2 (m/s^2), here {name}"),
+            };
+            return Err(ProtoError::new("bad_field", what).field(name));
+        }
     }
     for (v, n) in [(x, "accel_x_mps2"), (y, "accel_y_mps2")] {
         if let Some(v) = v {
@@ -187,8 +208,10 @@ impl Session {
         }
         let model = match (&h.model, h.default_model) {
             (Some(_), Some(_)) => return Err(ProtoError::new("bad_field", "give either model or default_model, not both").field("default_model")),
-            (Some(m), None) => Some(ModelFile::from_json_str(&m.to_string(), Path::new(MODEL_SOURCE)).map_err(model_error)?),
-            (None, Some(p)) => Some(ModelFile::default_for(p)),
+            (Some(m), None) => Some(AnyModel::from_json_str(&m.to_string(), Path::new(MODEL_SOURCE)).map_err(model_error)?),
+            (None, Some(DefaultModel::Sagittal)) => Some(AnyModel::Planar(ModelFile::default_for(Plane::Sagittal))),
+            (None, Some(DefaultModel::Lateral)) => Some(AnyModel::Planar(ModelFile::default_for(Plane::Lateral))),
+            (None, Some(DefaultModel::Combined)) => Some(AnyModel::Combined(CombinedFile::default_model())),
             (None, None) => None,
         };
         if let Some(o) = h.onset_s {
@@ -211,28 +234,59 @@ impl Session {
             "limits": {"max_frame_bytes": self.limits.max_frame_bytes, "idle_timeout_s": self.limits.idle_timeout_s},
         });
         if let Some(m) = &model {
-            v["model_hash"] = json!(model_hash(m));
-            v["plane"] = json!(m.plane.as_str());
-            v["segments"] = json!(m.segments.iter().map(|s| s.name.clone()).collect::<Vec<_>>());
-            v["reaction_time_s"] = json!(m.controller.reaction_time_s);
+            v["model_hash"] = json!(model_hash_any(m));
+            match m {
+                AnyModel::Planar(m) => {
+                    v["plane"] = json!(m.plane.as_str());
+                    v["segments"] = json!(m.segments.iter().map(|s| s.name.clone()).collect::<Vec<_>>());
+                    v["reaction_time_s"] = json!(m.controller.reaction_time_s);
+                }
+                AnyModel::Combined(m) => {
+                    v["plane"] = json!("combined");
+                    v["segments"] = json!(m.names());
+                    v["reaction_time_s"] = json!(m.controller.reaction_time_s);
+                    v["coordinates"] = json!(coordinate_names(m));
+                    v["rates"] = json!(rate_names(m));
+                    if h.mode == Mode::Controller {
+                        v["joint_torques"] = json!(torque_names(m));
+                    }
+                }
+            }
         }
         match h.mode {
             Mode::Controller | Mode::Occupant => {
                 let Some(m) = model else {
                     return Err(ProtoError::new("bad_field", "missing; a controller or occupant session needs a model file (or default_model)").field("model"));
                 };
+                let plane = match &m {
+                    AnyModel::Planar(p) => Some(p.plane),
+                    AnyModel::Combined(_) => None,
+                };
                 if h.mode == Mode::Controller {
-                    let ctrl = controller_from_model(&m, &opts).map_err(component_error)?;
+                    let ctrl = controller_from_any(&m, &opts).map_err(component_error)?;
                     timing_json(&mut v, ctrl.timing());
-                    self.state = State::Controller { ctrl, plane: m.plane };
+                    self.state = State::Controller { ctrl, plane };
                 } else {
-                    let occ = occupant_from_model(&m, &opts).map_err(component_error)?;
+                    let occ = occupant_from_any(&m, &opts).map_err(component_error)?;
                     timing_json(&mut v, occ.timing());
                     v["columns"] = json!(occ.columns());
-                    self.state = State::Occupant { occ, plane: m.plane };
+                    self.state = State::Occupant { occ, plane };
                 }
             }
-            Mode::Fit => self.state = State::Fit { template: model.map(Box::new) },
+            Mode::Fit => {
+                let template = match model {
+                    None => None,
+                    Some(AnyModel::Planar(m)) => Some(Box::new(m)),
+                    Some(AnyModel::Combined(_)) => {
+                        return Err(ProtoError::new(
+                            "bad_model",
+                            "a fit session's template is a planar model file; combined (2.5D) templates are not supported in fit mode (use `occufit fit`)",
+                        )
+                        .field("model.plane"))
+                    }
+                };
+                self.state = State::Fit { template };
+            }
         }
         Ok(v)
     }
@@ -246,7 +300,10 @@ impl Session {
 /// A stepping component could not be built: a bad option, or a model block it does not implement.
 fn component_error(e: Error) -> ProtoError {
     let msg = e.to_string();
-    if msg.starts_with("max_step_s") {
+    if let Some(field) = msg.strip_prefix("controller.").and_then(|r| r.split(':').next()) {
+        // A block the component does not implement, named by its field.
+        ProtoError::new("bad_model", msg.clone()).field(format!("model.controller.{field}"))
+    } else if msg.starts_with("max_step_s") {
         ProtoError::new("bad_field", msg).field("max_step_s")
     } else if msg.starts_with("onset") {
         ProtoError::new("bad_field", msg).field("onset_s")

@@ -24,7 +24,7 @@
 //! extension code (`control::muscles`, `sim::ext`); what each block does in each mode is said
 //! there. The base model runs on the components here.
 
-use super::component::{advance_history, check_time, History, TimingState};
+use super::component::{advance_history, check_time, occupant_sim_options, History, TimingState};
 pub use super::component::{
     joint_torques, Accel, ControlOutput, OccupantState, OnsetDetector, Side, StepOptions, SteppingController, SteppingOccupant, Timing,
 };
@@ -32,7 +32,7 @@ use super::stepper_ext::{ControllerExt, OccupantExt};
 use crate::control::{ComputedTorque, Controller, Schedule};
 use crate::error::{Error, Result};
 use crate::model::Chain;
-use crate::modelfile::ModelFile;
+use crate::modelfile::{AnyModel, ModelFile};
 use crate::signal::Plane;
 use crate::signal::Pulse;
 use crate::sim::{no_finite_motion, run_general_states, SimOptions};
@@ -295,16 +295,7 @@ pub fn occupant_from_model(model: &ModelFile, opts: &StepOptions) -> Result<Box<
     if n == 0 || n > crate::modelfile::MAX_SEGMENTS {
         return Err(Error::Invalid(format!("{n} segments; occufit supports 1 to {}", crate::modelfile::MAX_SEGMENTS)));
     }
-    let mut sim = SimOptions { allow_fast_path: false, ..SimOptions::default() };
-    if let Some(h) = opts.max_step_s {
-        if !(h.is_finite() && h > 0.0) {
-            return Err(Error::Invalid(format!("max_step_s {h}; expected a positive number of seconds")));
-        }
-        sim.max_step_s = h;
-    }
-    if let Some(n) = opts.max_switches {
-        sim.max_switches = Some(n);
-    }
+    let sim = occupant_sim_options(opts)?;
     if uses_extension_path(model) {
         return Ok(with_chain_size!(n, N => Box::new(OccupantExt::<N>::new(model, onset, sim)) as Box<dyn SteppingOccupant>));
     }
@@ -328,12 +319,36 @@ pub fn occupant_from_model(model: &ModelFile, opts: &StepOptions) -> Result<Box<
     }))
 }
 
+/// A stepping occupant for a (validated) planar or combined model file.
+pub fn occupant_from_any(model: &AnyModel, opts: &StepOptions) -> Result<Box<dyn SteppingOccupant>> {
+    match model {
+        AnyModel::Planar(m) => occupant_from_model(m, opts),
+        AnyModel::Combined(m) => super::stepper_combined::occupant_from_combined(m, opts),
+    }
+}
+
+/// A stepping controller for a (validated) planar or combined model file.
+pub fn controller_from_any(model: &AnyModel, opts: &StepOptions) -> Result<Box<dyn SteppingController>> {
+    match model {
+        AnyModel::Planar(m) => controller_from_model(m, opts),
+        AnyModel::Combined(m) => super::stepper_combined::controller_from_combined(m, opts),
+    }
+}
+
+/// [`model_hash`] of a planar or a combined model file (a combined file's canonical JSON).
+pub fn model_hash_any(model: &AnyModel) -> String {
+    let json = match model {
+        AnyModel::Planar(m) => serde_json::to_string(m),
+        AnyModel::Combined(m) => serde_json::to_string(m),
+    };
+    format!("{:016x}", crate::fit::fnv1a(&[json.unwrap_or_default().as_bytes()]))
+}
+
 /// The model hash of the handshake and the FMU: FNV-1a 64 (as `occufit fit` hashes) of the model
 /// file's canonical JSON (occufit's own compact serialisation of the parsed, defaulted model), as
 /// 16 lowercase hex digits.
 pub fn model_hash(model: &ModelFile) -> String {
-    let json = serde_json::to_string(model).unwrap_or_default();
-    format!("{:016x}", crate::fit::fnv1a(&[json.as_bytes()]))
+    model_hash_any(&AnyModel::Planar(model.clone()))
 }
 
 #[cfg(test)]

@@ -25,6 +25,8 @@ use crate::sim::ext::{LAG_STEP_FACTOR, LOCATE_TOL_S};
 use crate::sim::{no_finite_motion, SimOptions, Trace};
 use nalgebra::SVector;
 
+pub mod stepping;
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Y<const Q: usize> {
     q: SVector<f64, Q>,
@@ -185,16 +187,27 @@ fn step_bound<const Q: usize>(ctl: &Controller25<Q>, opts: &SimOptions) -> f64 {
     h
 }
 
-/// Every static knot of a run up to `t_end`, ascending, merged within 1e-12 s.
-fn knots<const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads, out_times: &[f64], t_end: f64) -> Vec<f64> {
+/// Every static knot of a run in `(lo, hi]` (to 1e-12 s), ascending, merged within 1e-12 s: the
+/// pulse's sample times, the output times, both `tp`, the delayed feedforward's kinks, the
+/// retraction table's times and, with a delay `d`, the sample times, `t_start` and both `tp`
+/// `+ d`. A batch run takes `(t_start, t_end]`; the stepper the window of one advance.
+fn knots<const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads, out_times: &[f64], lo: f64, hi: f64) -> Vec<f64> {
     let s = &ctl.schedule;
     let t0 = loads.t_start();
-    let mut k: Vec<f64> = loads.x.time_s.clone();
-    k.extend_from_slice(out_times);
+    let top = hi + 1e-12;
+    // The part of an ascending list that, shifted by `sh`, lies in (lo, top].
+    let window = |v: &[f64], sh: f64| (v.partition_point(|&t| t + sh <= lo), v.partition_point(|&t| t + sh <= top));
+    let ts = &loads.x.time_s;
+    let (a, b) = window(ts, 0.0);
+    let mut k: Vec<f64> = ts[a..b].to_vec();
+    let (a, b) = window(out_times, 0.0);
+    k.extend_from_slice(&out_times[a..b]);
     k.extend(s.tp_s);
     if s.feedforward == crate::modelfile::Feedforward::Delayed {
         for p in 0..2 {
-            k.extend(loads.x.time_s.iter().map(|t| t + s.reaction_time_s[p]).filter(|&t| t > s.tp_s[p]));
+            let tr = s.reaction_time_s[p];
+            let (a, b) = window(ts, tr);
+            k.extend(ts[a..b].iter().map(|t| t + tr).filter(|&t| t > s.tp_s[p]));
         }
     }
     if let Some(b) = &body.belt {
@@ -202,10 +215,11 @@ fn knots<const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads,
     }
     let d = ctl.delay_s;
     if d > 0.0 {
-        let base: Vec<f64> = loads.x.time_s.iter().copied().chain([t0]).chain(s.tp_s).collect();
-        k.extend(base.iter().map(|t| t + d));
+        let (a, b) = window(ts, d);
+        k.extend(ts[a..b].iter().map(|t| t + d));
+        k.extend([t0].iter().chain(&s.tp_s).map(|t| t + d));
     }
-    k.retain(|&t| t > t0 && t <= t_end + 1e-12);
+    k.retain(|&t| t > t0 && t > lo && t <= top);
     k.sort_by(|a, b| a.total_cmp(b));
     let mut out: Vec<f64> = Vec::with_capacity(k.len());
     for t in k {
@@ -232,84 +246,125 @@ pub struct Out25<'a, const Q: usize> {
     pub tension_n: Option<&'a mut [f64]>,
 }
 
-/// Integrate from rest at the first sample up to `t_stop` (the last output time when `None`):
-/// the coordinates (and rates, tension) at `out_times` up to it. Returns the final state and
-/// whether the run finished (it gives up, writing NaN, after `opts.max_switches` switches).
-#[allow(clippy::too_many_arguments)]
-fn integrate<const Q: usize>(
-    body: &Body25<Q>,
-    ctl: &Controller25<Q>,
-    loads: &Loads,
-    out_times: &[f64],
-    t_stop: Option<f64>,
+/// Where a run is: the state at a knot and what the next interval needs to go on exactly as an
+/// uninterrupted run would (the right-hand side's caches and delay records are in [`Rhs`]).
+#[derive(Debug, Clone)]
+struct Walk<const Q: usize> {
+    y: Y<Q>,
+    t: f64,
+    /// Contact/belt modes (bit `i`: element `i` on).
+    modes: u64,
+    /// Still exactly in the initial rest state.
+    at_rest: bool,
+    /// The right-hand side was found exactly zero at rest up to this time.
+    rest_checked_until: f64,
+    /// Located switches `+ d`, ascending, not yet passed.
+    dyn_knots: Vec<f64>,
+    switches: u32,
+}
+
+impl<const Q: usize> Walk<Q> {
+    /// At rest in the initial posture at the first sample, the lags holding the command for the
+    /// body at rest.
+    fn at_start(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads) -> Self {
+        let t_start = loads.t_start();
+        let zero = SVector::<f64, Q>::zeros();
+        let a0 = [loads.x.at(t_start), loads.y.at(t_start)];
+        let u0 = ctl.command(t_start, &Trig25::of(&body.q0), &body.q0, &zero, ctl.perceived(t_start, a0, loads));
+        Walk {
+            y: Y { q: body.q0, w: zero, x1: u0, x2: u0 },
+            t: t_start,
+            modes: body.modes_of(t_start, &body.q0, &zero),
+            at_rest: true,
+            rest_checked_until: f64::NAN,
+            dyn_knots: Vec::new(),
+            switches: 0,
+        }
+    }
+}
+
+/// How [`walk`] ends at `t_end`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum End {
+    /// Exactly at `t_end` (a batch run's last output time), even where a knot within 1e-12 s of
+    /// it was taken instead of it.
+    OnTime,
+    /// At the last knot within 1e-12 s of `t_end`, as an uninterrupted run passes there.
+    OnKnot,
+}
+
+impl<'a, const Q: usize> Rhs<'a, Q> {
+    /// At the start of a run (no cached command, no records).
+    fn new(body: &'a Body25<Q>, ctl: &'a Controller25<Q>, loads: &'a Loads, perfect: bool) -> Self {
+        let mut inv_tau = [0.0; 2];
+        for (inv, tau) in inv_tau.iter_mut().zip(&ctl.lags[..ctl.n_lags]) {
+            *inv = 1.0 / tau;
+        }
+        Rhs {
+            body,
+            ctl,
+            loads,
+            q0: body.q0,
+            recs: Vec::new(),
+            cursor: 0,
+            inv_tau,
+            cache_t: f64::NAN,
+            cache_u: SVector::zeros(),
+            trig: TrigCache::new(),
+            trig_sensed: TrigCache::new(),
+            perfect,
+        }
+    }
+}
+
+/// Integrate `w` from its time over the static `stat` knots (ascending) to `t_end` (as `end`
+/// says), calling `reached(b, &y)` at every knot `b` reached (those skipped at rest included).
+/// Returns `false` when the run gave up (more than `opts.max_switches` switches: `q` is NaN) or
+/// diverged. The one stepping loop of both the batch run and the stepper.
+#[inline]
+fn walk<const Q: usize>(
+    rhs: &mut Rhs<'_, Q>,
+    stat: &[f64],
+    w: &mut Walk<Q>,
+    t_end: f64,
+    end: End,
     opts: &SimOptions,
-    perfect: bool,
-    out: &mut Out25<'_, Q>,
-) -> (SVector<f64, Q>, SVector<f64, Q>, bool) {
-    let t_start = loads.t_start();
-    let t_end = t_stop.unwrap_or_else(|| out_times.last().copied().unwrap_or(t_start)).max(t_start);
-    let stat = knots(body, ctl, loads, out_times, t_end);
+    mut reached: impl FnMut(f64, &Y<Q>),
+) -> bool {
+    if opts.max_switches.is_some_and(|m| w.switches > m) {
+        return false;
+    }
+    let (body, ctl, loads) = (rhs.body, rhs.ctl, rhs.loads);
     let d = ctl.delay_s;
     let h_max = step_bound(ctl, opts);
-    let mut inv_tau = [0.0; 2];
-    for (inv, tau) in inv_tau.iter_mut().zip(&ctl.lags[..ctl.n_lags]) {
-        *inv = 1.0 / tau;
-    }
-    let mut rhs = Rhs {
-        body,
-        ctl,
-        loads,
-        q0: body.q0,
-        recs: Vec::new(),
-        cursor: 0,
-        inv_tau,
-        cache_t: f64::NAN,
-        cache_u: SVector::zeros(),
-        trig: TrigCache::new(),
-        trig_sensed: TrigCache::new(),
-        perfect,
-    };
     let zero = SVector::<f64, Q>::zeros();
-    let a0 = [loads.x.at(t_start), loads.y.at(t_start)];
-    let u0 = ctl.command(t_start, &Trig25::of(&body.q0), &body.q0, &zero, ctl.perceived(t_start, a0, loads));
-    let mut y = Y { q: body.q0, w: zero, x1: u0, x2: u0 };
-    let mut modes = body.modes_of(t_start, &y.q, &y.w);
-    let mut t = t_start;
-    let mut oi = 0;
-    let mut switches = 0u32;
-    let mut dyn_knots: Vec<f64> = Vec::new();
-    let (mut cx, mut cy) = (0usize, 0usize);
+    let (mut y, mut modes, mut at_rest, mut rest_checked_until, mut t) = (w.y, w.modes, w.at_rest, w.rest_checked_until, w.t);
+    let start_cursor = |p: &crate::signal::Pulse| p.time_s.partition_point(|&x| x <= t).saturating_sub(1);
+    let (mut cx, mut cy) = (start_cursor(&loads.x), start_cursor(&loads.y));
     let tps = ctl.schedule.tp_s;
-    let record = |b: f64, y: &Y<Q>, oi: &mut usize, out: &mut Out25<'_, Q>| {
-        while *oi < out_times.len() && out_times[*oi] <= b + 1e-12 {
-            out.q[*oi] = y.q;
-            if let Some(w) = out.w.as_deref_mut() {
-                w[*oi] = y.w;
-            }
-            if let Some(tt) = out.tension_n.as_deref_mut() {
-                tt[*oi] = body.belt_tension(out_times[*oi].max(t_start), &y.q, &y.w);
-            }
-            *oi += 1;
-        }
-    };
-    record(t_start, &y, &mut oi, out);
     let mut ki = 0;
-    let mut finished = true;
     let n_el = body.elements();
     let trig0 = Trig25::of(&body.q0);
-    let (mut at_rest, mut rest_checked_until) = (true, f64::NAN);
-    'run: loop {
+    let finished = 'run: loop {
         while ki < stat.len() && stat[ki] <= t + 1e-12 {
             ki += 1;
         }
-        while dyn_knots.first().is_some_and(|&x| x <= t + 1e-12) {
-            dyn_knots.remove(0);
+        while w.dyn_knots.first().is_some_and(|&x| x <= t + 1e-12) {
+            w.dyn_knots.remove(0);
         }
-        let bs = stat.get(ki).copied().unwrap_or(f64::INFINITY).min(t_end.max(t));
-        let bd = dyn_knots.first().copied().unwrap_or(f64::INFINITY);
+        let next = stat.get(ki).copied().unwrap_or(f64::INFINITY);
+        let bs = match end {
+            End::OnTime => next.min(t_end.max(t)),
+            End::OnKnot => next,
+        };
+        let bd = w.dyn_knots.first().copied().unwrap_or(f64::INFINITY);
         let b = if bd < bs - 1e-12 { bd } else { bs };
-        if b <= t || t >= t_end {
-            break;
+        let past_end = match end {
+            End::OnTime => t >= t_end,
+            End::OnKnot => t > t_end + 1e-12 || b > t_end + 1e-12,
+        };
+        if b <= t || past_end {
+            break 'run true;
         }
         let b_is_switch = tps.iter().any(|&tp| (b - tp).abs() <= 1e-12);
         let (ax0, axs) = loads.x.segment_on(t, b, &mut cx);
@@ -332,7 +387,7 @@ fn integrate<const Q: usize>(
             if f0_zero && consistent && z(&rhs.eval(bl, a_at(bl), &y, modes)) {
                 t = b;
                 rest_checked_until = b;
-                record(b, &y, &mut oi, out);
+                reached(b, &y);
                 continue;
             }
             at_rest = false;
@@ -352,7 +407,7 @@ fn integrate<const Q: usize>(
                 } else {
                     ta + hh
                 };
-                let (yn, k) = step(&mut rhs, &a_at, &y, ta, hh, tb_eval, modes);
+                let (yn, k) = step(rhs, &a_at, &y, ta, hh, tb_eval, modes);
                 let mut first: Option<(f64, usize)> = None;
                 if n_el > 0 {
                     let trn = Trig25::of(&yn.q);
@@ -367,20 +422,19 @@ fn integrate<const Q: usize>(
                     }
                 }
                 if let Some((th, i)) = first {
-                    switches += 1;
-                    if opts.max_switches.is_some_and(|m| switches > m) {
+                    w.switches += 1;
+                    if opts.max_switches.is_some_and(|m| w.switches > m) {
                         y.q = SVector::repeat(f64::NAN);
-                        finished = false;
-                        break 'run;
+                        break 'run false;
                     }
                     let hs = th * hh;
                     let te = ta + hs;
-                    let (ys, ks) = step(&mut rhs, &a_at, &y, ta, hs, te, modes);
+                    let (ys, ks) = step(rhs, &a_at, &y, ta, hs, te, modes);
                     if d > 0.0 {
                         rhs.recs.push(Rec::of(ta, hs, &y, &ks));
                         let tk = te + d;
-                        let pos = dyn_knots.partition_point(|&x| x < tk);
-                        dyn_knots.insert(pos, tk);
+                        let pos = w.dyn_knots.partition_point(|&x| x < tk);
+                        w.dyn_knots.insert(pos, tk);
                     }
                     y = ys;
                     t = te;
@@ -396,17 +450,55 @@ fn integrate<const Q: usize>(
             break;
         }
         if !y.q.iter().all(|v| v.is_finite()) {
-            finished = false;
-            break;
+            break 'run false;
         }
-        record(b, &y, &mut oi, out);
-    }
+        reached(b, &y);
+    };
+    (w.y, w.modes, w.at_rest, w.rest_checked_until, w.t) = (y, modes, at_rest, rest_checked_until, t);
+    finished
+}
+
+/// Integrate from rest at the first sample up to `t_stop` (the last output time when `None`):
+/// the coordinates (and rates, tension) at `out_times` up to it. Returns the final state and
+/// whether the run finished (it gives up, writing NaN, after `opts.max_switches` switches).
+#[allow(clippy::too_many_arguments)]
+fn integrate<const Q: usize>(
+    body: &Body25<Q>,
+    ctl: &Controller25<Q>,
+    loads: &Loads,
+    out_times: &[f64],
+    t_stop: Option<f64>,
+    opts: &SimOptions,
+    perfect: bool,
+    out: &mut Out25<'_, Q>,
+) -> (SVector<f64, Q>, SVector<f64, Q>, bool) {
+    let t_start = loads.t_start();
+    let t_end = t_stop.unwrap_or_else(|| out_times.last().copied().unwrap_or(t_start)).max(t_start);
+    let stat = knots(body, ctl, loads, out_times, t_start, t_end);
+    let mut rhs = Rhs::new(body, ctl, loads, perfect);
+    let mut w = Walk::at_start(body, ctl, loads);
+    let mut oi = 0;
+    let mut record = |b: f64, y: &Y<Q>| {
+        while oi < out_times.len() && out_times[oi] <= b + 1e-12 {
+            out.q[oi] = y.q;
+            if let Some(w) = out.w.as_deref_mut() {
+                w[oi] = y.w;
+            }
+            if let Some(tt) = out.tension_n.as_deref_mut() {
+                tt[oi] = body.belt_tension(out_times[oi].max(t_start), &y.q, &y.w);
+            }
+            oi += 1;
+        }
+    };
+    record(t_start, &w.y);
+    let finished = walk(&mut rhs, &stat, &mut w, t_end, End::OnTime, opts, &mut record);
     let stop = t_stop.is_some();
     while oi < out_times.len() && !(stop && out_times[oi] > t_end + 1e-12) {
-        out.q[oi] = if finished { y.q } else { SVector::repeat(f64::NAN) };
+        out.q[oi] = if finished { w.y.q } else { SVector::repeat(f64::NAN) };
         oi += 1;
     }
-    (y.q, y.w, finished)
+    let q = if finished { w.y.q } else { SVector::repeat(f64::NAN) };
+    (q, w.y.w, finished)
 }
 
 #[inline]
