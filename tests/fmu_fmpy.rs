@@ -382,25 +382,33 @@ fn controller_fmu_coupled_across_tp_with_left_limit_reproduces_simulate_of_the_b
     assert!(right > 5e-3, "without left_limit the step ending at tp is wrong: {right} deg");
 }
 
+/// The FMU of `kind` for the 2.5D fixture with every block (`tests/fixtures/combined/all_coupled`)
+/// with its onset given, as a fit file has it (FMPy's communication points are samples of their
+/// own to an online detector, interpolated between the pulse's, which would see the onset up to
+/// a communication step earlier than `occufit simulate` on the pulse's samples); the model and
+/// the pulse.
+fn combined_fmu(dir: &Path, kind: &str) -> (PathBuf, occufit::modelfile::AnyModel, occufit::signal::Loads) {
+    let case = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/combined/all_coupled");
+    let l = occufit::cli::simulate::read_loads(&case.join("pulse.csv")).unwrap();
+    let mut json: Value = serde_json::from_str(&std::fs::read_to_string(case.join("model.json")).unwrap()).unwrap();
+    json["controller"]["onset_s"] = json!(l.detect_onset().unwrap());
+    let model = dir.join(format!("combined_{kind}.json"));
+    std::fs::write(&model, json.to_string()).unwrap();
+    let m = occufit::modelfile::AnyModel::load(&model).unwrap();
+    let fmu = dir.join(format!("combined_{kind}.fmu"));
+    let out = Command::new(env!("CARGO_BIN_EXE_occufit")).args(["fmu", "--kind", kind, "--model"]).arg(&model).arg("--out").arg(&fmu).output().unwrap();
+    assert!(out.status.success(), "occufit fmu: {}", String::from_utf8_lossy(&out.stderr));
+    (fmu, m, l)
+}
+
 #[test]
 fn combined_occupant_fmu_validates_and_reproduces_simulate() {
     use occufit::modelfile::AnyModel;
     // The 2.5D fixture with every block (passive joints, tilted backrest and bolsters, belt with
     // a 3D anchor, delay, two lags, reference weights) under its braking-while-steering pulse.
-    let case = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/combined/all_coupled");
-    let l = occufit::cli::simulate::read_loads(&case.join("pulse.csv")).unwrap();
-    // The onset given, as a fit file has it: FMPy's communication points are samples of their
-    // own to an online detector (interpolated between the pulse's), which would see the onset
-    // up to a communication step earlier than `occufit simulate` on the pulse's samples.
-    let mut json: Value = serde_json::from_str(&std::fs::read_to_string(case.join("model.json")).unwrap()).unwrap();
-    json["controller"]["onset_s"] = json!(l.detect_onset().unwrap());
     let dir = tempfile::tempdir().unwrap();
-    let model = dir.path().join("combined.json");
-    std::fs::write(&model, json.to_string()).unwrap();
-    let AnyModel::Combined(m) = AnyModel::load(&model).unwrap() else { panic!("not a combined model") };
-    let fmu = dir.path().join("combined.fmu");
-    let out = Command::new(env!("CARGO_BIN_EXE_occufit")).args(["fmu", "--kind", "occupant", "--model"]).arg(&model).arg("--out").arg(&fmu).output().unwrap();
-    assert!(out.status.success(), "occufit fmu: {}", String::from_utf8_lossy(&out.stderr));
+    let (fmu, m, l) = combined_fmu(dir.path(), "occupant");
+    let AnyModel::Combined(m) = m else { panic!("not a combined model") };
     let problems: Vec<String> = serde_json::from_str(&py(&["validate", fmu.to_str().unwrap()])).unwrap();
     assert!(problems.is_empty(), "{problems:?}");
     let ts = &l.x.time_s;
@@ -467,4 +475,60 @@ fn combined_occupant_fmu_validates_and_reproduces_simulate() {
     eprintln!("combined simulate_fmu, every block, 5 ms: {w2:.2e} deg, belt {wb2:.2e} kN from occufit simulate; {w5:.2e} deg, {wb5:.2e} kN at its 5 ms step");
     assert!(w5 < 1e-4 && wb5 < 1e-3 * peak, "{w5} deg, {wb5} kN at the same step");
     assert!(w2 < 3e-3 && wb2 < 0.01 * peak, "{w2} deg, {wb2} kN");
+}
+
+#[test]
+fn combined_controller_fmu_validates_and_answers_as_the_server() {
+    use occufit::modelfile::AnyModel;
+    use occufit::serve::stepper::{controller_from_any, Accel, StepOptions};
+    // The 2.5D fixture with every block (the controller's: delay, two lags, reference weights).
+    let dir = tempfile::tempdir().unwrap();
+    let (fmu, m, l) = combined_fmu(dir.path(), "controller");
+    let AnyModel::Combined(cm) = &m else { panic!("not a combined model") };
+    let names: Vec<&str> = cm.names();
+    let problems: Vec<String> = serde_json::from_str(&py(&["validate", fmu.to_str().unwrap()])).unwrap();
+    assert!(problems.is_empty(), "{problems:?}");
+    // A body moving along the pulse (the first second, 10 ms steps), a probe with other
+    // coordinates at the same time now and then; the component of `occufit serve` on the same
+    // committed sequence is the reference.
+    let mut ctrl = controller_from_any(&m, &StepOptions::default()).unwrap();
+    let (mut steps, mut want) = (Vec::new(), Vec::new());
+    let n_t = l.x.time_s.iter().filter(|&&t| t <= 1.0).count();
+    for i in 0..n_t {
+        let t = l.x.time_s[i];
+        let x = t.max(0.0);
+        let q = [-0.26 + 0.3 * x * x, -0.17 - 0.2 * x * x, 0.1 * x * x, -0.05 * x + 0.01 * (20.0 * x).sin()];
+        let w = [0.6 * x, -0.4 * x, 0.2 * x, -0.05 + 0.2 * (20.0 * x).cos()];
+        let mut set = json!({"accel_x_mps2": l.x.a_h_mps2[i], "accel_y_mps2": l.y.a_h_mps2[i]});
+        for (k, s) in names.iter().enumerate() {
+            set[format!("{s}_theta_rad")] = json!(q[k]);
+            set[format!("{s}_psi_rad")] = json!(q[2 + k]);
+            set[format!("{s}_theta_rate_radps")] = json!(w[k]);
+            set[format!("{s}_psi_rate_radps")] = json!(w[2 + k]);
+        }
+        if i % 5 == 2 {
+            let mut other = set.clone();
+            other["torso_psi_rad"] = json!(q[2] + 0.1);
+            steps.push(json!({"t": t, "set": other, "h": 0.0, "probe": true}));
+        }
+        let h = if i + 1 < n_t { l.x.time_s[i + 1] - t } else { 0.0 };
+        steps.push(json!({"t": t, "set": set, "h": h}));
+        want.push(ctrl.step(t, Accel { x_mps2: l.x.a_h_mps2[i], y_mps2: l.y.a_h_mps2[i] }, &q, &w).unwrap().joint_torques_nm);
+    }
+    let spec = dir.path().join("steps.json");
+    std::fs::write(&spec, json!({"start": l.x.time_s[0], "steps": steps}).to_string()).unwrap();
+    let out: Vec<Value> = serde_json::from_str(&py(&["slave", fmu.to_str().unwrap(), spec.to_str().unwrap()])).unwrap();
+    let out: Vec<&Value> = steps.iter().zip(&out).filter(|(s, _)| s.get("probe").is_none()).map(|(_, o)| o).collect();
+    assert_eq!(out.len(), want.len());
+    let cols: Vec<String> =
+        names.iter().map(|s| format!("{s}_pitch_joint_torque_nm")).chain(names.iter().map(|s| format!("{s}_roll_joint_torque_nm"))).collect();
+    let mut moved = 0.0f64;
+    for (o, w) in out.iter().zip(&want) {
+        for (k, c) in cols.iter().enumerate() {
+            let g = o[c].as_f64().unwrap_or_else(|| panic!("no output {c}"));
+            assert!((g - w[k]).abs() <= 1e-12 * w[k].abs().max(1.0), "{c}: {g} vs {}", w[k]);
+        }
+        moved = moved.max((w[2] - want[0][2]).abs());
+    }
+    assert!(moved > 1.0, "the roll torques must change along the run ({moved} N m)");
 }

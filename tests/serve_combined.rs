@@ -3,8 +3,9 @@
 //! same model on the same pulse for the fixtures of `tests/fixtures/combined/` (coupled and
 //! planar internal models, every block); the time rule (a repeated time re-evaluates from the
 //! committed state); both accelerations required, named when missing; the controller answers
-//! `Controller25`'s law as joint torques of both planes; delay and lags refused in controller
-//! mode naming the field.
+//! `Controller25`'s law as joint torques of both planes, and a client coupling occufit's own
+//! `Body25` to it by RK4 reproduces the simulator's closed loop (exactly without delay and lags,
+//! to second order in the client's step with them).
 
 mod serve_support;
 
@@ -192,14 +193,7 @@ fn controller_answers_the_combined_law_as_joint_torques_of_both_planes() {
         // The same law on the same numbers: round-off only.
         assert!(worst <= 1e-12, "{name}: torques vs Controller25::command: {worst} (relative)");
     }
-    // A neural delay or activation lags: refused in controller mode, the field named.
-    let (_, json, _) = fixture("delay");
     let mut c = server.client();
-    let r = c.rq(&json!({"type": "hello", "version": 1, "mode": "controller", "model": json}));
-    assert_eq!((r["code"].as_str(), r["field"].as_str()), (Some("bad_model"), Some("model.controller.neural_delay_s")), "{r}");
-    let (_, json, _) = fixture("lag1");
-    let r = c.rq(&json!({"type": "hello", "version": 1, "mode": "controller", "model": json}));
-    assert_eq!((r["code"].as_str(), r["field"].as_str()), (Some("bad_model"), Some("model.controller.activation")), "{r}");
     // A wrong number of coordinates is named.
     let (_, json, _) = fixture("base_coupled");
     let r = c.rq(&json!({"type": "hello", "version": 1, "mode": "controller", "model": json}));
@@ -282,9 +276,23 @@ fn couple(m: &CombinedFile, l: &Loads, onset: f64, h: f64) -> Vec<SVector<f64, 4
     out
 }
 
+/// The largest difference of the projected relative angles of `q` (at the sample times) from
+/// `want`'s columns, deg.
+fn max_projected_diff(q: &[SVector<f64, 4>], want: &Trace) -> f64 {
+    use occufit::model::combined::projected;
+    let p0 = projected(&q[0]);
+    let mut worst: f64 = 0.0;
+    for (i, qi) in q.iter().enumerate() {
+        let p = projected(qi);
+        for c in 0..4 {
+            worst = worst.max(((p[c] - p0[c]).to_degrees() - want.angles_deg[c][i]).abs());
+        }
+    }
+    worst
+}
+
 #[test]
 fn controller_coupled_to_the_clients_body_reproduces_the_closed_loop() {
-    use occufit::model::combined::projected;
     for name in ["base_coupled", "base_planar", "two_tr_delayed_planar", "refw", "mismatch_coupled", "passive_both_planar"] {
         let (m, _, l) = fixture(name);
         let onset = l.detect_onset().unwrap();
@@ -293,17 +301,36 @@ fn controller_coupled_to_the_clients_body_reproduces_the_closed_loop() {
         // The simulator with the same step bound and knots: the same RK4 on the same law.
         let want =
             occufit::sim::combined::simulate(&m, &l, &l.x.time_s, &SimOptions { max_step_s: 0.001, allow_fast_path: false, ..SimOptions::default() }).unwrap();
-        let p0 = projected(&q[0]);
-        let mut worst: f64 = 0.0;
-        for (i, qi) in q.iter().enumerate() {
-            let p = projected(qi);
-            for c in 0..4 {
-                worst = worst.max(((p[c] - p0[c]).to_degrees() - want.angles_deg[c][i]).abs());
-            }
-        }
+        let worst = max_projected_diff(&q, &want);
         let moved = want.angles_deg.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
         eprintln!("{name}: client RK4 at 1 ms with the controller vs simulate at 1 ms: {worst:.1e} deg (motion {moved:.2} deg)");
         // Only the order of floating-point operations differs (joint torques and back, the sines).
         assert!(worst <= 1e-9 && moved > 1.0, "{name}: {worst} deg");
     }
 }
+
+#[test]
+fn controller_with_delay_and_lags_coupled_to_the_clients_body_reproduces_simulate() {
+    // The sensed state interpolated from the states received (cubic Hermite) and the lags
+    // integrated with the command linear over each client step: second order in the step.
+    for name in ["delay", "lag1", "lag2_planar"] {
+        let (m, _, l) = fixture(name);
+        let onset = l.detect_onset().unwrap();
+        // The simulator converged (0.2 ms steps; at its default 10 ms its own error is up to
+        // 4e-4 deg with lags of 10 ms).
+        let want = occufit::sim::combined::simulate(&m, &l, &l.x.time_s, &SimOptions { max_step_s: 0.0002, ..general() }).unwrap();
+        let moved = want.angles_deg.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+        let mut errs = Vec::new();
+        for h in [0.001, 0.0005] {
+            errs.push(max_projected_diff(&couple(&m, &l, onset, h), &want));
+        }
+        eprintln!(
+            "{name}: client RK4 with the controller vs occufit simulate at 0.2 ms: {:.1e} deg at 1 ms, {:.1e} deg at 0.5 ms (motion {moved:.2} deg)",
+            errs[0], errs[1]
+        );
+        assert!(moved > 1.0 && errs[0] < TOL_1MS_DEG && errs[1] < errs[0], "{name}: {errs:?}");
+    }
+}
+
+/// Within the 0.01 deg of combined.md's accuracy contract by a factor of 10.
+const TOL_1MS_DEG: f64 = 1e-3;

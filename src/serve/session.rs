@@ -300,10 +300,7 @@ impl Session {
 /// A stepping component could not be built: a bad option, or a model block it does not implement.
 fn component_error(e: Error) -> ProtoError {
     let msg = e.to_string();
-    if let Some(field) = msg.strip_prefix("controller.").and_then(|r| r.split(':').next()) {
-        // A block the component does not implement, named by its field.
-        ProtoError::new("bad_model", msg.clone()).field(format!("model.controller.{field}"))
-    } else if msg.starts_with("max_step_s") {
+    if msg.starts_with("max_step_s") {
         ProtoError::new("bad_field", msg).field("max_step_s")
     } else if msg.starts_with("onset") {
         ProtoError::new("bad_field", msg).field("onset_s")

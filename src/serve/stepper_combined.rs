@@ -22,13 +22,16 @@
 //! Controller mode (somebody else's body): the law of `Controller25` on the received
 //! coordinates and rates (both internal models, reference weights, every feedforward); passive
 //! joints, contacts and the belt belong to the client's body and are not applied. A neural delay
-//! or activation lags are refused with a `bad_model` error naming the field (not yet built in
-//! controller mode for combined models).
+//! and activation lags as the planar controller with extension blocks has them
+//! (`serve::stepper_ext`, the same code): the sensed state `q(t - d)`, `q'(t - d)` interpolated
+//! from the states received, the lags integrated exactly between steps (the command linear in
+//! time, the interval split at each plane's gain switch it crosses).
 
 use super::component::{
     check_time_after, joint_torques_of, occupant_sim_options, Accel, ControlOutput, OccupantState, Side, StepOptions, SteppingController, SteppingOccupant,
     Timing, TimingState,
 };
+use super::stepper_ext::{torques_at, Lags, Received};
 use crate::control::combined::Controller25;
 use crate::error::{Error, Result};
 use crate::model::combined::{projected, Trig25};
@@ -258,6 +261,8 @@ impl<const Q: usize> SteppingOccupant for Occupant25<Q> {
 /// The stepping controller of a combined model of `Q = 2N` coordinates.
 struct Controller25Stepping<const Q: usize> {
     ctl: Controller25<Q>,
+    received: Received<Q>,
+    lags: Lags<Q>,
     hist: LoadsHistory,
     committed: TimingState,
     pending: Option<(f64, TimingState)>,
@@ -285,7 +290,8 @@ impl<const Q: usize> SteppingController for Controller25Stepping<Q> {
         commit_or_drop(&mut self.hist, &mut self.committed, &mut self.pending, t);
         let q = SVector::<f64, Q>::from_column_slice(angles_rad);
         let w = SVector::<f64, Q>::from_column_slice(rates_radps);
-        if self.demand_from_first && self.hist.is_empty() {
+        let first = self.hist.is_empty();
+        if self.demand_from_first && first {
             self.ctl.q0 = q;
         }
         let mut timing = self.committed;
@@ -294,8 +300,16 @@ impl<const Q: usize> SteppingController for Controller25Stepping<Q> {
         let tp = timing.tp_per_plane();
         self.ctl.schedule.tp_s = tp;
         let te = side.eval_time(t);
-        let a_hat = self.ctl.perceived(te, [accel.x_mps2, accel.y_mps2], &self.hist.loads);
-        let e = self.ctl.command(te, &Trig25::of(&q), &q, &w, a_hat);
+        let (ctl, loads) = (&self.ctl, &self.hist.loads);
+        let cmd = |rec: &Received<Q>, s: f64, left: bool| {
+            // Without a delay the sensed state is the one received at `s`.
+            let (q, w) = rec.state_at(s - ctl.delay_s);
+            let te = if left { s.next_down() } else { s };
+            let a_hat = ctl.perceived(te, [loads.x.at(s), loads.y.at(s)], loads);
+            ctl.command(te, &Trig25::of(&q), &q, &w, a_hat)
+        };
+        let committed = self.hist.committed_last();
+        let e = torques_at(&mut self.received, &mut self.lags, pending_t, t, (q, w, first), &tp, side, committed, cmd);
         self.pending = Some((t, timing));
         self.hist.prune(t);
         let n = Q / 2;
@@ -338,28 +352,17 @@ pub fn occupant_from_combined(model: &CombinedFile, opts: &StepOptions) -> Resul
     Ok(with_combined_size!(n, Q => Box::new(Occupant25::<Q>::new(model, onset, sim)) as Box<dyn SteppingOccupant>))
 }
 
-/// A stepping controller for a (validated) combined model file. Refuses a neural delay and
-/// activation lags (not built in controller mode for combined models), naming the field.
+/// A stepping controller for a (validated) combined model file.
 pub fn controller_from_combined(model: &CombinedFile, opts: &StepOptions) -> Result<Box<dyn SteppingController>> {
     let onset = onset_of(model, opts)?;
     let n = segments_supported(model)?;
-    let m = model.without_inert_blocks();
-    let c = &m.controller;
-    if c.neural_delay_s.is_some_and(|d| d > 0.0) {
-        return Err(Error::Invalid(
-            "controller.neural_delay_s: a neural delay is not supported in controller mode for a combined model; expected none or 0 (the occupant mode runs it)".into(),
-        ));
-    }
-    if c.activation.is_some() {
-        return Err(Error::Invalid(
-            "controller.activation: activation lags are not supported in controller mode for a combined model; expected none or time constants of 0 (the occupant mode runs them)".into(),
-        ));
-    }
-    let tr = c.reaction_time_s.per_plane();
+    let tr = model.controller.reaction_time_s.per_plane();
     Ok(with_combined_size!(n, Q => {
         let mut ctl = CombinedPrepared::<Q>::new(model).ctl;
         ctl.schedule.tp_s = [f64::INFINITY; 2];
         Box::new(Controller25Stepping::<Q> {
+            received: Received::new(ctl.delay_s),
+            lags: Lags::new(&ctl.lags[..ctl.n_lags]),
             ctl,
             hist: LoadsHistory::new(tr[0].max(tr[1]) + 0.5),
             committed: TimingState::per_plane(onset, tr),

@@ -126,46 +126,24 @@ impl LagPropagator {
 /// Pieces of a client step over which a delayed command is taken linear.
 const LAG_PIECES: usize = 8;
 
-/// The stepping controller of a model with extension blocks.
-pub(super) struct ControllerExt<const N: usize> {
-    mus: Muscles<N>,
-    plane: Plane,
-    hist: History,
-    committed: TimingState,
-    pending: Option<(f64, TimingState)>,
-    demand_from_first: bool,
-    /// Received states: the committed ones, then the pending one when `pending` is set.
+/// The states a stepping controller received, for the delayed sensed state: the committed
+/// ones, then the pending one. Shared by the planar and the combined controllers.
+#[derive(Debug, Clone)]
+pub(super) struct Received<const N: usize> {
+    delay_s: f64,
     samples: Vec<Sample<N>>,
     /// The first time and the rest posture before it.
     start: Option<(f64, SVector<f64, N>)>,
-    /// Lag states at the last committed time (`None` before the first commit).
-    lag: Option<LagState<N>>,
-    lag_pending: Option<LagState<N>>,
-    prop: LagPropagator,
 }
 
-impl<const N: usize> ControllerExt<N> {
-    pub(super) fn new(model: &ModelFile, committed: TimingState, keep_s: f64, demand_from_first: bool) -> Self {
-        let mus = muscles_for::<N>(model);
-        let prop = LagPropagator::new(&mus.lags[..mus.n_lags]);
-        ControllerExt {
-            mus,
-            plane: model.plane,
-            hist: History::new(keep_s),
-            committed,
-            pending: None,
-            demand_from_first,
-            samples: Vec::new(),
-            start: None,
-            lag: None,
-            lag_pending: None,
-            prop,
-        }
+impl<const N: usize> Received<N> {
+    pub(super) fn new(delay_s: f64) -> Self {
+        Received { delay_s, samples: Vec::new(), start: None }
     }
 
     /// The state at `ts` from the samples: rest before the start, else the cubic Hermite
     /// interpolant of the angles (slopes: the rates) and its derivative.
-    fn state_at(&self, ts: f64) -> (SVector<f64, N>, SVector<f64, N>) {
+    pub(super) fn state_at(&self, ts: f64) -> (SVector<f64, N>, SVector<f64, N>) {
         let (t0, rest) = self.start.expect("a sample was received");
         if ts < t0 {
             return (rest, SVector::zeros());
@@ -191,21 +169,44 @@ impl<const N: usize> ControllerExt<N> {
         (phi, w)
     }
 
-    /// The command `tau_cmd` (generalised) at `s` for the sensed state there; `left`: the limit
-    /// from before `s` (the low gains at `s = tp`).
-    fn command(&self, s: f64, left: bool) -> SVector<f64, N> {
-        let (phi, w) = self.state_at(s - self.mus.delay_s);
-        let te = if left { s.next_down() } else { s };
-        let a_hat = self.mus.perceived(te, self.hist.pulse.at(s), &self.hist.pulse);
-        self.mus.command(te, &Trig::of(&phi), &phi, &w, a_hat)
+    /// Forget samples the next intervals cannot reach (`t_c - d` and later are kept), in batches;
+    /// `committed`: the last committed time.
+    fn prune(&mut self, committed: Option<f64>) {
+        if self.samples.len() < 4096 {
+            return;
+        }
+        let reach = committed.unwrap_or(f64::NEG_INFINITY) - self.delay_s;
+        let cut = self.samples.partition_point(|x| x.t <= reach).saturating_sub(1);
+        if cut > 0 {
+            self.samples.drain(..cut);
+        }
+    }
+}
+
+/// The activation lags of a stepping controller: their states at the last committed time and
+/// after the pending step, and their exact propagator.
+#[derive(Debug, Clone)]
+pub(super) struct Lags<const N: usize> {
+    n_lags: usize,
+    lag: Option<LagState<N>>,
+    lag_pending: Option<LagState<N>>,
+    prop: LagPropagator,
+}
+
+impl<const N: usize> Lags<N> {
+    pub(super) fn new(lags: &[f64]) -> Self {
+        Lags { n_lags: lags.len(), lag: None, lag_pending: None, prop: LagPropagator::new(lags) }
     }
 
     /// The lag states over `[ta, tb]` from `(x1, x2)`, the command going from `ua` to `ub`.
     /// Without a delay the command inside the interval is not known (it depends on the body's
     /// state there) and is taken linear; with a delay `d >= tb - ta` it is a function of the
     /// committed history only, evaluated at `LAG_PIECES - 1` inner points, linear between them.
+    #[allow(clippy::too_many_arguments)]
     fn lag_over(
         &mut self,
+        rec: &Received<N>,
+        cmd: &impl Fn(&Received<N>, f64, bool) -> SVector<f64, N>,
         x1: SVector<f64, N>,
         x2: SVector<f64, N>,
         ta: f64,
@@ -213,7 +214,7 @@ impl<const N: usize> ControllerExt<N> {
         tb: f64,
         ub: SVector<f64, N>,
     ) -> (SVector<f64, N>, SVector<f64, N>) {
-        let d = self.mus.delay_s;
+        let d = rec.delay_s;
         if !(d > 0.0 && tb - ta <= d) || LAG_PIECES == 1 {
             return self.prop.advance(&x1, &x2, &ua, &ub, tb - ta);
         }
@@ -224,23 +225,111 @@ impl<const N: usize> ControllerExt<N> {
                 (tb, ub)
             } else {
                 let s1 = ta + i as f64 * hp;
-                (s1, self.command(s1, false))
+                (s1, cmd(rec, s1, false))
             };
             (x1, x2) = self.prop.advance(&x1, &x2, &u0, &u1, s1 - s0);
             (s0, u0) = (s1, u1);
         }
         (x1, x2)
     }
+}
 
-    /// Forget samples the next intervals cannot reach (`t_c - d` and later are kept), in batches.
-    fn prune(&mut self) {
-        if self.samples.len() < 4096 {
-            return;
+/// The controller's received states and lags at a new time `t` of a step (the time rule: a time
+/// after the pending one commits its sample and lag states, the same time drops them), the
+/// state `(phi, w)` received at `t` recorded (`first`: the session's first time, the start: at
+/// rest in this posture before it). Then the generalised torques at `t`: the command
+/// `cmd(received, s, left)` (the law at `s` on the sensed state, `left`: its limit from before
+/// `s`) through the lags, integrated from the last committed time with the command linear in
+/// time, the interval split at every gain switch in `tps` it crosses (the command jumps there:
+/// its left and right values). The left limit differs from the law at `t` only at a switch; the
+/// lagged torque is continuous there (the lags integrate the command up to `t` from the left),
+/// so only the unlagged command has a left limit of its own.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn torques_at<const N: usize>(
+    rec: &mut Received<N>,
+    lags: &mut Lags<N>,
+    pending_t: Option<f64>,
+    t: f64,
+    (phi, w, first): (SVector<f64, N>, SVector<f64, N>, bool),
+    tps: &[f64],
+    side: Side,
+    committed: Option<f64>,
+    cmd: impl Fn(&Received<N>, f64, bool) -> SVector<f64, N>,
+) -> SVector<f64, N> {
+    if let Some(pt) = pending_t {
+        if t > pt {
+            lags.lag = lags.lag_pending;
+        } else {
+            rec.samples.pop();
         }
-        let reach = self.hist.committed_last().map_or(f64::NEG_INFINITY, |c| c.0) - self.mus.delay_s;
-        let cut = self.samples.partition_point(|x| x.t <= reach).saturating_sub(1);
-        if cut > 0 {
-            self.samples.drain(..cut);
+        lags.lag_pending = None;
+    }
+    if first {
+        rec.start = Some((t, phi));
+    }
+    rec.samples.push(Sample { t, phi, w });
+    let u = cmd(rec, t, false);
+    let e = if lags.n_lags == 0 {
+        if side == Side::Left {
+            cmd(rec, t, true)
+        } else {
+            u
+        }
+    } else {
+        // The lag state keeps the command's value from `t` on, with which the next interval
+        // starts.
+        let next = match lags.lag {
+            None => LagState { t, u, x1: u, x2: u },
+            Some(c) => {
+                let (mut x1, mut x2, mut ta, mut ua) = (c.x1, c.x2, c.t, c.u);
+                let mut crossed: Vec<f64> = tps.iter().copied().filter(|&tp| c.t < tp && tp <= t).collect();
+                crossed.sort_by(f64::total_cmp);
+                for tp in crossed {
+                    let ul = cmd(rec, tp, true);
+                    (x1, x2) = lags.lag_over(rec, &cmd, x1, x2, ta, ua, tp, ul);
+                    ta = tp;
+                    ua = if tp == t { u } else { cmd(rec, tp, false) };
+                }
+                (x1, x2) = lags.lag_over(rec, &cmd, x1, x2, ta, ua, t, u);
+                LagState { t, u, x1, x2 }
+            }
+        };
+        lags.lag_pending = Some(next);
+        if lags.n_lags == 1 {
+            next.x1
+        } else {
+            next.x2
+        }
+    };
+    rec.prune(committed);
+    e
+}
+
+/// The stepping controller of a model with extension blocks.
+pub(super) struct ControllerExt<const N: usize> {
+    mus: Muscles<N>,
+    plane: Plane,
+    hist: History,
+    committed: TimingState,
+    pending: Option<(f64, TimingState)>,
+    demand_from_first: bool,
+    received: Received<N>,
+    lags: Lags<N>,
+}
+
+impl<const N: usize> ControllerExt<N> {
+    pub(super) fn new(model: &ModelFile, committed: TimingState, keep_s: f64, demand_from_first: bool) -> Self {
+        let mus = muscles_for::<N>(model);
+        let lags = Lags::new(&mus.lags[..mus.n_lags]);
+        ControllerExt {
+            received: Received::new(mus.delay_s),
+            mus,
+            plane: model.plane,
+            hist: History::new(keep_s),
+            committed,
+            pending: None,
+            demand_from_first,
+            lags,
         }
     }
 }
@@ -261,67 +350,29 @@ impl<const N: usize> SteppingController for ControllerExt<N> {
         if pending_t != Some(t) {
             check_time(t, &self.hist, "step")?;
         }
-        if let Some(pt) = pending_t {
-            if t > pt {
-                self.lag = self.lag_pending;
-            } else {
-                self.samples.pop();
-            }
-            self.lag_pending = None;
-        }
         advance_history(&mut self.hist, &mut self.committed, &mut self.pending, t);
         let phi = SVector::<f64, N>::from_column_slice(angles_rad);
         let w = SVector::<f64, N>::from_column_slice(rates_radps);
-        if self.hist.pulse.time_s.is_empty() {
-            // The first time (or a repeat of it): the start, at rest in this posture before it.
-            self.start = Some((t, phi));
-            if self.demand_from_first {
-                self.mus.phi0 = phi;
-            }
+        let first = self.hist.pulse.time_s.is_empty();
+        if first && self.demand_from_first {
+            self.mus.phi0 = phi;
         }
         let mut timing = self.committed;
         timing.observe(t, a_h);
         self.hist.push_pending(t, a_h);
-        self.samples.push(Sample { t, phi, w });
         let tp = timing.tp();
         self.mus.schedule.tp_s = tp;
-        let u = self.command(t, false);
-        // The left limit differs from the law at `t` only at `tp`; the lagged torque is
-        // continuous there (the lags integrate the command up to `t` from the left), so only the
-        // unlagged command has a left limit of its own. The lag state keeps the command's value
-        // from `t` on, with which the next interval starts.
-        let left = side == Side::Left;
-        let e = if self.mus.n_lags == 0 {
-            if left {
-                self.command(t, true)
-            } else {
-                u
-            }
-        } else {
-            let next = match self.lag {
-                None => LagState { t, u, x1: u, x2: u },
-                Some(c) => {
-                    let (mut x1, mut x2, mut ta, mut ua) = (c.x1, c.x2, c.t, c.u);
-                    if c.t < tp && tp <= t {
-                        let ul = self.command(tp, true);
-                        (x1, x2) = self.lag_over(x1, x2, ta, ua, tp, ul);
-                        ta = tp;
-                        ua = if tp == t { u } else { self.command(tp, false) };
-                    }
-                    (x1, x2) = self.lag_over(x1, x2, ta, ua, t, u);
-                    LagState { t, u, x1, x2 }
-                }
-            };
-            self.lag_pending = Some(next);
-            if self.mus.n_lags == 1 {
-                next.x1
-            } else {
-                next.x2
-            }
+        let (mus, pulse) = (&self.mus, &self.hist.pulse);
+        let cmd = |rec: &Received<N>, s: f64, left: bool| {
+            let (phi, w) = rec.state_at(s - mus.delay_s);
+            let te = if left { s.next_down() } else { s };
+            let a_hat = mus.perceived(te, pulse.at(s), pulse);
+            mus.command(te, &Trig::of(&phi), &phi, &w, a_hat)
         };
+        let committed = self.hist.committed_last().map(|c| c.0);
+        let e = torques_at(&mut self.received, &mut self.lags, pending_t, t, (phi, w, first), &[tp], side, committed, cmd);
         self.pending = Some((t, timing));
         self.hist.prune(t);
-        self.prune();
         let tau = joint_torques(&e);
         if tau.iter().any(|v| !v.is_finite()) {
             return Err(Error::Invalid("the torques are not finite for this state".into()));

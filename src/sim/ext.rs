@@ -59,9 +59,10 @@ impl<const N: usize> Y<N> {
     }
 }
 
-/// Weights of RK4's third-order continuous extension at `theta` in [0, 1].
+/// Weights of RK4's third-order continuous extension at `theta` in [0, 1] (also of the 2.5D
+/// integrator's delay records).
 #[inline]
-fn dense_weights(th: f64) -> [f64; 4] {
+pub(super) fn dense_weights(th: f64) -> [f64; 4] {
     let t2 = th * th;
     let t3 = t2 * th;
     let mid = t2 - 2.0 * t3 / 3.0;
@@ -172,11 +173,17 @@ pub struct ExtOut<'a, const N: usize> {
 
 /// The largest step of a model: `min(max_step_s, d, 2 tau_min)`.
 pub fn step_bound<const N: usize>(ctl: &Muscles<N>, opts: &SimOptions) -> f64 {
-    let mut h = opts.max_step_s;
-    if ctl.delay_s > 0.0 {
-        h = h.min(ctl.delay_s);
+    step_bound_of(opts.max_step_s, ctl.delay_s, &ctl.lags[..ctl.n_lags])
+}
+
+/// `min(max_step_s, d, 2 tau_min)` of a delay `d` (none when 0) and lag time constants `lags`
+/// (the 2.5D integrator's bound too).
+pub(super) fn step_bound_of(max_step_s: f64, delay_s: f64, lags: &[f64]) -> f64 {
+    let mut h = max_step_s;
+    if delay_s > 0.0 {
+        h = h.min(delay_s);
     }
-    for &tau in &ctl.lags[..ctl.n_lags] {
+    for &tau in lags {
         h = h.min(LAG_STEP_FACTOR * tau);
     }
     h
@@ -330,9 +337,9 @@ impl<const N: usize> Walk<N> {
     }
 }
 
-/// How [`walk`] ends at `t_end`.
+/// How [`walk`] (and the 2.5D integrator's walk) ends at `t_end`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum End {
+pub(super) enum End {
     /// Exactly at `t_end` (a run's last output time), even where a knot within 1e-12 s of it
     /// was taken instead of it.
     OnTime,

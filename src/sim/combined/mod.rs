@@ -21,7 +21,7 @@ use crate::model::combined::{projected, Body25, Trig25};
 use crate::modelfile::combined::CombinedFile;
 use crate::modelfile::Gains;
 use crate::signal::Loads;
-use crate::sim::ext::{LAG_STEP_FACTOR, LOCATE_TOL_S};
+use crate::sim::ext::{dense_weights, step_bound_of, End, LOCATE_TOL_S};
 use crate::sim::{no_finite_motion, SimOptions, Trace};
 use nalgebra::SVector;
 
@@ -51,15 +51,6 @@ impl<const Q: usize> Y<Q> {
             x2: self.x2 + f(&k[0].x2, &k[1].x2, &k[2].x2, &k[3].x2),
         }
     }
-}
-
-/// Weights of RK4's third-order continuous extension at `th` in [0, 1].
-#[inline]
-fn dense_weights(th: f64) -> [f64; 4] {
-    let t2 = th * th;
-    let t3 = t2 * th;
-    let mid = t2 - 2.0 * t3 / 3.0;
-    [th - 1.5 * t2 + 2.0 * t3 / 3.0, mid, mid, -0.5 * t2 + 2.0 * t3 / 3.0]
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -177,14 +168,7 @@ impl<const Q: usize> Rhs<'_, Q> {
 
 /// The largest step: `min(max_step_s, d, 2 tau_min)`.
 fn step_bound<const Q: usize>(ctl: &Controller25<Q>, opts: &SimOptions) -> f64 {
-    let mut h = opts.max_step_s;
-    if ctl.delay_s > 0.0 {
-        h = h.min(ctl.delay_s);
-    }
-    for &tau in &ctl.lags[..ctl.n_lags] {
-        h = h.min(LAG_STEP_FACTOR * tau);
-    }
-    h
+    step_bound_of(opts.max_step_s, ctl.delay_s, &ctl.lags[..ctl.n_lags])
 }
 
 /// Every static knot of a run in `(lo, hi]` (to 1e-12 s), ascending, merged within 1e-12 s: the
@@ -281,16 +265,6 @@ impl<const Q: usize> Walk<Q> {
             switches: 0,
         }
     }
-}
-
-/// How [`walk`] ends at `t_end`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum End {
-    /// Exactly at `t_end` (a batch run's last output time), even where a knot within 1e-12 s of
-    /// it was taken instead of it.
-    OnTime,
-    /// At the last knot within 1e-12 s of `t_end`, as an uninterrupted run passes there.
-    OnKnot,
 }
 
 impl<'a, const Q: usize> Rhs<'a, Q> {

@@ -9,11 +9,12 @@
 //! after perception is a batch fast path and never taken here; the perfect-model shortcut (the
 //! same ODE) is, when asked for.
 
-use super::{knots, walk, End, Rec, Rhs, Walk};
+use super::{knots, walk, Rec, Rhs, Walk};
 use crate::control::combined::Controller25;
 use crate::model::body::TrigCache;
 use crate::model::combined::Body25;
 use crate::signal::Loads;
+use crate::sim::ext::End;
 use crate::sim::SimOptions;
 use nalgebra::SVector;
 
