@@ -78,8 +78,9 @@ fn max_diff(got: &[Vec<f64>], want: &Trace) -> f64 {
 fn occupant_session_reproduces_simulate_on_the_fixtures() {
     let server = TestServer::start(ServeConfig::default());
     // The base coupled model, the planar internal model, every block (coupled and planar),
-    // two reaction times with delayed feedforward, the belt alone.
-    for name in ["base_coupled", "base_planar", "all_coupled", "all_planar", "two_tr_delayed_planar", "belt", "contacts"] {
+    // two reaction times with delayed feedforward, the belt alone, contacts alone, and
+    // N = 3 too.
+    for name in ["base_coupled", "base_planar", "all_coupled", "all_planar", "two_tr_delayed_planar", "belt", "contacts", "base_coupled_n3", "all_planar_n3"] {
         let (m, json, l) = fixture(name);
         let mut c = server.client();
         let ready = hello(&mut c, "occupant", &json);
@@ -334,3 +335,48 @@ fn controller_with_delay_and_lags_coupled_to_the_clients_body_reproduces_simulat
 
 /// Within the 0.01 deg of combined.md's accuracy contract by a factor of 10.
 const TOL_1MS_DEG: f64 = 1e-3;
+
+#[test]
+fn hostile_messages_to_combined_sessions_get_replies() {
+    let server = TestServer::start(ServeConfig::default());
+    let (_, json, _) = fixture("all_coupled");
+    for mode in ["occupant", "controller"] {
+        let mut c = server.client();
+        hello(&mut c, mode, &json);
+        let kind = if mode == "occupant" { "advance" } else { "step" };
+        let q = json!([0.0, 0.0, 0.0, 0.0]);
+        let frames = [
+            json!({"type": kind, "t_s": 0.0, "accel_x_mps2": 1e300, "accel_y_mps2": -1e300, "angles_rad": q, "rates_radps": q}),
+            json!({"type": kind, "t_s": 0.0, "accel_x_mps2": 0.0, "accel_y_mps2": "x", "angles_rad": q, "rates_radps": q}),
+            json!({"type": kind, "t_s": 0.0, "accel_x_mps2": 0.0, "accel_y_mps2": 0.0, "angles_rad": [1e300, -1e300, 1e300, 0.0], "rates_radps": [1e300, 0.0, 0.0, -1e300]}),
+            json!({"type": kind, "t_s": 0.01, "accel_x_mps2": 1e8, "accel_y_mps2": -1e8, "angles_rad": [0.0, 0.0, 0.0], "rates_radps": q}),
+            json!({"type": kind, "t_s": 0.02, "accel_x_mps2": 1e8, "accel_y_mps2": -1e8, "angles_rad": q, "rates_radps": q}),
+            json!({"type": kind, "t_s": 0.03, "accel_x_mps2": -1e8, "accel_y_mps2": 1e8, "angles_rad": q, "rates_radps": q}),
+            json!({"type": kind, "t_s": 0.01, "accel_x_mps2": 0.0, "accel_y_mps2": 0.0, "angles_rad": q, "rates_radps": q}),
+        ];
+        for f in frames {
+            // The occupant ignores the state fields it does not take (they are unknown there).
+            let mut f = f;
+            if mode == "occupant" {
+                f.as_object_mut().unwrap().retain(|k, _| !k.ends_with("_rad") && !k.ends_with("_radps"));
+            }
+            let r = c.rq(&f);
+            assert!(["state", "torques", "error"].contains(&r["type"].as_str().unwrap_or("")), "{mode}: {f} -> {r}");
+            for v in ["angles_rad", "relative_deg", "joint_torques_nm"] {
+                if let Some(a) = r[v].as_array() {
+                    assert!(a.iter().all(|x| x.as_f64().is_some_and(f64::is_finite)), "{mode}: {f} -> {r}");
+                }
+            }
+        }
+        assert_eq!(c.rq(&json!({"type": "ping"}))["type"], "pong", "{mode}: the session goes on");
+    }
+    // Bad combined models name the field.
+    let mut c = server.client();
+    let mut bad = json.clone();
+    bad["contacts"][0]["toward"] = json!([0.0, 0.0, 0.0]);
+    let r = c.rq(&json!({"type": "hello", "version": 1, "mode": "occupant", "model": bad}));
+    assert_eq!(r["code"], "bad_model", "{r}");
+    assert!(r["field"].as_str().is_some_and(|f| f.starts_with("model.contacts[0]")), "{r}");
+    let r = c.rq(&json!({"type": "hello", "version": 1, "mode": "fit", "default_model": "combined"}));
+    assert_eq!((r["code"].as_str(), r["field"].as_str()), (Some("bad_model"), Some("model.plane")), "{r}");
+}
