@@ -95,8 +95,8 @@ pub fn variables(model: &AnyModel, kind: Kind) -> Result<Vec<Variable>> {
         inp("accel_x_mps2".into(), "m/s2", "vehicle longitudinal acceleration (ISO 8855, braking negative), linear between communication points".into()),
         inp("accel_y_mps2".into(), "m/s2", "vehicle lateral acceleration (to the left positive), linear between communication points".into()),
     ];
-    match kind {
-        Kind::Occupant => {
+    match (kind, model) {
+        (Kind::Occupant, _) => {
             let occ = occupant_from_any(model, &StepOptions::default())?;
             let mut columns = occ.columns();
             let belt = match model {
@@ -120,8 +120,7 @@ pub fn variables(model: &AnyModel, kind: Kind) -> Result<Vec<Variable>> {
                 v.push(out(c, unit, d.into()));
             }
         }
-        Kind::Controller if matches!(model, AnyModel::Combined(_)) => {
-            let AnyModel::Combined(m) = model else { unreachable!("matched above") };
+        (Kind::Controller, AnyModel::Combined(m)) => {
             crate::serve::stepper_combined::controller_from_combined(m, &StepOptions::default())?;
             for c in coordinate_names(m) {
                 let d = if c.ends_with("_theta_rad") {
@@ -144,8 +143,7 @@ pub fn variables(model: &AnyModel, kind: Kind) -> Result<Vec<Variable>> {
                 v.push(out(c, "N.m", d.into()));
             }
         }
-        Kind::Controller => {
-            let AnyModel::Planar(model) = model else { unreachable!("combined matched above") };
+        (Kind::Controller, AnyModel::Planar(model)) => {
             for s in &model.segments {
                 v.push(inp(
                     format!("{}_angle_rad", s.name),
