@@ -235,23 +235,8 @@ fn occupant_fmu_with_every_block_validates_and_reproduces_simulate() {
         }
         let pulse_csv = dir.path().join("pulse.csv");
         std::fs::write(&pulse_csv, csv).unwrap();
-        let text = py(&["simulate", fmu.to_str().unwrap(), pulse_csv.to_str().unwrap(), "0.005"]);
-        let mut lines = text.lines();
-        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-        let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
-        let col = |n: &str| header.iter().position(|h| *h == n).unwrap_or_else(|| panic!("no column {n} in {header:?}"));
         let fine = simulate(&m, &pulse, ts, &SimOptions { max_step_s: 0.005, ..SimOptions::default() }).unwrap();
-        let fine_belt = fine.belt_force_kn.as_ref().unwrap();
-        let (mut w2, mut wb2, mut w5, mut wb5) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-        for (i, &t) in ts.iter().enumerate() {
-            let r = rows.iter().find(|r| (r[0] - t).abs() < 1e-9).unwrap_or_else(|| panic!("no FMU output at {t}"));
-            for (k, c) in want.columns.iter().enumerate() {
-                w2 = w2.max((r[col(c)] - want.angles_deg[k][i]).abs());
-                w5 = w5.max((r[col(c)] - fine.angles_deg[k][i]).abs());
-            }
-            wb2 = wb2.max((r[col("belt_force_kN")] - belt[i]).abs());
-            wb5 = wb5.max((r[col("belt_force_kN")] - fine_belt[i]).abs());
-        }
+        let [w2, wb2, w5, wb5] = simulate_fmu_vs(&fmu, &pulse_csv, &want, &fine);
         eprintln!(
             "simulate_fmu {plane:?}, every block, 5 ms: {w2:.2e} deg, belt {wb2:.2e} kN from occufit simulate; {w5:.2e} deg, {wb5:.2e} kN at its 5 ms step"
         );
@@ -382,6 +367,29 @@ fn controller_fmu_coupled_across_tp_with_left_limit_reproduces_simulate_of_the_b
     assert!(right > 5e-3, "without left_limit the step ending at tp is wrong: {right} deg");
 }
 
+/// FMPy's `simulate_fmu` of the occupant FMU `fmu` with `pulse_csv` as its input table at 5 ms
+/// against two runs of `occufit simulate` with a belt (at the pulse's sample times): the largest
+/// differences `[deg from want, kN from want, deg from fine, kN from fine]`.
+fn simulate_fmu_vs(fmu: &Path, pulse_csv: &Path, want: &occufit::sim::Trace, fine: &occufit::sim::Trace) -> [f64; 4] {
+    let text = py(&["simulate", fmu.to_str().unwrap(), pulse_csv.to_str().unwrap(), "0.005"]);
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap_or_else(|| panic!("no column {n} in {header:?}"));
+    let (belt, fine_belt) = (want.belt_force_kn.as_ref().unwrap(), fine.belt_force_kn.as_ref().unwrap());
+    let mut d = [0.0f64; 4];
+    for (i, &t) in want.time_s.iter().enumerate() {
+        let r = rows.iter().find(|r| (r[0] - t).abs() < 1e-9).unwrap_or_else(|| panic!("no FMU output at {t}"));
+        for (k, c) in want.columns.iter().enumerate() {
+            d[0] = d[0].max((r[col(c)] - want.angles_deg[k][i]).abs());
+            d[2] = d[2].max((r[col(c)] - fine.angles_deg[k][i]).abs());
+        }
+        d[1] = d[1].max((r[col("belt_force_kN")] - belt[i]).abs());
+        d[3] = d[3].max((r[col("belt_force_kN")] - fine_belt[i]).abs());
+    }
+    d
+}
+
 /// The FMU of `kind` for the 2.5D fixture with every block (`tests/fixtures/combined/all_coupled`)
 /// with its onset given, as a fit file has it (FMPy's communication points are samples of their
 /// own to an online detector, interpolated between the pulse's, which would see the onset up to
@@ -455,23 +463,8 @@ fn combined_occupant_fmu_validates_and_reproduces_simulate() {
     }
     let pulse_csv = dir.path().join("pulse.csv");
     std::fs::write(&pulse_csv, csv).unwrap();
-    let text = py(&["simulate", fmu.to_str().unwrap(), pulse_csv.to_str().unwrap(), "0.005"]);
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
-    let col = |n: &str| header.iter().position(|h| *h == n).unwrap_or_else(|| panic!("no column {n} in {header:?}"));
     let fine = occufit::sim::combined::simulate(&m, &l, ts, &SimOptions { max_step_s: 0.005, ..SimOptions::default() }).unwrap();
-    let fine_belt = fine.belt_force_kn.as_ref().unwrap();
-    let (mut w2, mut wb2, mut w5, mut wb5) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    for (i, &t) in ts.iter().enumerate() {
-        let r = rows.iter().find(|r| (r[0] - t).abs() < 1e-9).unwrap_or_else(|| panic!("no FMU output at {t}"));
-        for (k, c) in want.columns.iter().enumerate() {
-            w2 = w2.max((r[col(c)] - want.angles_deg[k][i]).abs());
-            w5 = w5.max((r[col(c)] - fine.angles_deg[k][i]).abs());
-        }
-        wb2 = wb2.max((r[col("belt_force_kN")] - belt[i]).abs());
-        wb5 = wb5.max((r[col("belt_force_kN")] - fine_belt[i]).abs());
-    }
+    let [w2, wb2, w5, wb5] = simulate_fmu_vs(&fmu, &pulse_csv, &want, &fine);
     eprintln!("combined simulate_fmu, every block, 5 ms: {w2:.2e} deg, belt {wb2:.2e} kN from occufit simulate; {w5:.2e} deg, {wb5:.2e} kN at its 5 ms step");
     assert!(w5 < 1e-4 && wb5 < 1e-3 * peak, "{w5} deg, {wb5} kN at the same step");
     assert!(w2 < 3e-3 && wb2 < 0.01 * peak, "{w2} deg, {wb2} kN");

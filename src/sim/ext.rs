@@ -300,24 +300,32 @@ impl<'a> KnotStream<'a> {
     }
 }
 
-/// Where a run is: the state at a knot and what the next interval needs to go on exactly as an
-/// uninterrupted run would (the right-hand side's caches and records are in [`Rhs`]).
-#[derive(Clone)]
-struct Walk<const N: usize> {
-    y: Y<N>,
-    t: f64,
+/// Where a run is: the state `y` at a knot and what the next interval needs to go on exactly as
+/// an uninterrupted run would (the right-hand side's caches and records are in [`Rhs`]); the
+/// 2.5D integrator's walk too, with its own state.
+#[derive(Debug, Clone)]
+pub(super) struct Walk<S> {
+    pub(super) y: S,
+    pub(super) t: f64,
     /// Contact/belt modes (bit `i`: element `i` on).
-    modes: u64,
+    pub(super) modes: u64,
     /// Still exactly in the initial rest state.
-    at_rest: bool,
+    pub(super) at_rest: bool,
     /// The right-hand side was found exactly zero at rest up to this time.
-    rest_checked_until: f64,
+    pub(super) rest_checked_until: f64,
     /// Located switches `+ d`, ascending, not yet passed.
-    dyn_knots: Vec<f64>,
-    switches: u32,
+    pub(super) dyn_knots: Vec<f64>,
+    pub(super) switches: u32,
 }
 
-impl<const N: usize> Walk<N> {
+impl<S> Walk<S> {
+    /// At rest in `y` at the first sample `t_start`, with the elements' `modes` there.
+    pub(super) fn resting(y: S, t_start: f64, modes: u64) -> Self {
+        Walk { y, t: t_start, modes, at_rest: true, rest_checked_until: f64::NAN, dyn_knots: Vec::new(), switches: 0 }
+    }
+}
+
+impl<const N: usize> Walk<Y<N>> {
     /// At rest in the initial posture at the pulse's first sample, the lags holding the command
     /// for the body at rest.
     fn at_start(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse) -> Self {
@@ -325,15 +333,7 @@ impl<const N: usize> Walk<N> {
         let phi0 = body.phi0;
         let zero = SVector::<f64, N>::zeros();
         let u0 = if !ctl.active { zero } else { ctl.command(t_start, &Trig::of(&phi0), &phi0, &zero, ctl.perceived(t_start, pulse.at(t_start), pulse)) };
-        Walk {
-            y: Y { phi: phi0, w: zero, x1: u0, x2: u0 },
-            t: t_start,
-            modes: body.modes_of(t_start, &phi0, &zero),
-            at_rest: true,
-            rest_checked_until: f64::NAN,
-            dyn_knots: Vec::new(),
-            switches: 0,
-        }
+        Walk::resting(Y { phi: phi0, w: zero, x1: u0, x2: u0 }, t_start, body.modes_of(t_start, &phi0, &zero))
     }
 }
 
@@ -353,7 +353,7 @@ pub(super) enum End {
 fn walk<const N: usize>(
     rhs: &mut Rhs<'_, N>,
     knots: &mut KnotStream<'_>,
-    w: &mut Walk<N>,
+    w: &mut Walk<Y<N>>,
     t_end: f64,
     end: End,
     opts: &SimOptions,

@@ -9,19 +9,19 @@
 //! after perception is a batch fast path and never taken here; the perfect-model shortcut (the
 //! same ODE) is, when asked for.
 
-use super::{knots, walk, Rec, Rhs, Walk};
+use super::{knots, walk, Rec, Rhs, Y};
 use crate::control::combined::Controller25;
 use crate::model::body::TrigCache;
 use crate::model::combined::Body25;
 use crate::signal::Loads;
-use crate::sim::ext::End;
+use crate::sim::ext::{End, Walk};
 use crate::sim::SimOptions;
 use nalgebra::SVector;
 
 /// Everything of the integration at one time but the delay records (which only grow).
 #[derive(Debug, Clone)]
 pub struct Checkpoint25<const Q: usize> {
-    walk: Walk<Q>,
+    walk: Walk<Y<Q>>,
     n_recs: usize,
     trig: TrigCache<Q>,
     trig_sensed: TrigCache<Q>,

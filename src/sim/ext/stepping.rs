@@ -7,7 +7,7 @@
 //! Contract: the samples of the pulse up to the time reached are never changed; a later call may
 //! append samples. A checkpoint restores the integrator exactly where it was taken.
 
-use super::{static_knots, walk, End, KnotStream, Rec, Rhs, Walk};
+use super::{static_knots, walk, End, KnotStream, Rec, Rhs, Walk, Y};
 use crate::control::muscles::Muscles;
 use crate::model::body::{Body, TrigCache};
 use crate::signal::Pulse;
@@ -17,7 +17,7 @@ use nalgebra::SVector;
 /// Everything of the integration at one time but the delay records (which only grow).
 #[derive(Clone)]
 pub struct Checkpoint<const N: usize> {
-    walk: Walk<N>,
+    walk: Walk<Y<N>>,
     rest_until: f64,
     n_recs: usize,
     trig: TrigCache<N>,

@@ -21,7 +21,7 @@ use crate::model::combined::{projected, Body25, Trig25};
 use crate::modelfile::combined::CombinedFile;
 use crate::modelfile::Gains;
 use crate::signal::Loads;
-use crate::sim::ext::{dense_weights, step_bound_of, End, LOCATE_TOL_S};
+use crate::sim::ext::{dense_weights, step_bound_of, End, Walk, LOCATE_TOL_S};
 use crate::sim::{no_finite_motion, SimOptions, Trace};
 use nalgebra::SVector;
 
@@ -230,24 +230,7 @@ pub struct Out25<'a, const Q: usize> {
     pub tension_n: Option<&'a mut [f64]>,
 }
 
-/// Where a run is: the state at a knot and what the next interval needs to go on exactly as an
-/// uninterrupted run would (the right-hand side's caches and delay records are in [`Rhs`]).
-#[derive(Debug, Clone)]
-struct Walk<const Q: usize> {
-    y: Y<Q>,
-    t: f64,
-    /// Contact/belt modes (bit `i`: element `i` on).
-    modes: u64,
-    /// Still exactly in the initial rest state.
-    at_rest: bool,
-    /// The right-hand side was found exactly zero at rest up to this time.
-    rest_checked_until: f64,
-    /// Located switches `+ d`, ascending, not yet passed.
-    dyn_knots: Vec<f64>,
-    switches: u32,
-}
-
-impl<const Q: usize> Walk<Q> {
+impl<const Q: usize> Walk<Y<Q>> {
     /// At rest in the initial posture at the first sample, the lags holding the command for the
     /// body at rest.
     fn at_start(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads) -> Self {
@@ -255,15 +238,7 @@ impl<const Q: usize> Walk<Q> {
         let zero = SVector::<f64, Q>::zeros();
         let a0 = [loads.x.at(t_start), loads.y.at(t_start)];
         let u0 = ctl.command(t_start, &Trig25::of(&body.q0), &body.q0, &zero, ctl.perceived(t_start, a0, loads));
-        Walk {
-            y: Y { q: body.q0, w: zero, x1: u0, x2: u0 },
-            t: t_start,
-            modes: body.modes_of(t_start, &body.q0, &zero),
-            at_rest: true,
-            rest_checked_until: f64::NAN,
-            dyn_knots: Vec::new(),
-            switches: 0,
-        }
+        Walk::resting(Y { q: body.q0, w: zero, x1: u0, x2: u0 }, t_start, body.modes_of(t_start, &body.q0, &zero))
     }
 }
 
@@ -299,7 +274,7 @@ impl<'a, const Q: usize> Rhs<'a, Q> {
 fn walk<const Q: usize>(
     rhs: &mut Rhs<'_, Q>,
     stat: &[f64],
-    w: &mut Walk<Q>,
+    w: &mut Walk<Y<Q>>,
     t_end: f64,
     end: End,
     opts: &SimOptions,
