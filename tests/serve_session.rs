@@ -190,6 +190,12 @@ fn repeated_times_reevaluate_and_going_back_is_an_error() {
     assert_eq!(e["type"], "error");
     assert_eq!(e["code"], "bad_time");
     assert_eq!(e["field"], "t_s");
+    // A time far ahead is refused at once (one advance may span at most 600 s), and the
+    // session goes on from where it was.
+    let far = adv(&mut c, 1e9, -8.0);
+    assert_eq!((far["code"].as_str(), far["field"].as_str()), (Some("bad_time"), Some("t_s")), "{far}");
+    assert!(far["message"].as_str().unwrap().contains("span at most 600 s"), "{far}");
+    assert_eq!(adv(&mut c, 0.1, -8.0)["type"], "state");
     // The local stepping occupant on the committed inputs agrees.
     let mut occ = occupant_from_model(&m, &StepOptions::default()).unwrap();
     occ.advance_to(0.0, Accel::default()).unwrap();

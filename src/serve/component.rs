@@ -265,7 +265,13 @@ pub(super) fn check_time(t: f64, hist: &History, what: &str) -> Result<()> {
     check_time_after(t, hist.committed_last().map(|c| c.0), what)
 }
 
-/// The time rule's check of a new time `t` against the last committed time `last`.
+/// The longest stretch of simulated time one occupant `advance` integrates (s): a session is
+/// answered within a bounded time whatever time a client sends (600 s is 60,000 steps of the
+/// default 10 ms, a fraction of a second with every block).
+pub const MAX_ADVANCE_S: f64 = 600.0;
+
+/// The time rule's check of a new time `t` against the last committed time `last`; an
+/// `advance` may also not reach more than [`MAX_ADVANCE_S`] beyond it.
 pub(super) fn check_time_after(t: f64, last: Option<f64>, what: &str) -> Result<()> {
     if !t.is_finite() {
         return Err(Error::Invalid(format!("{what}: time {t} is not a finite number of seconds")));
@@ -274,6 +280,12 @@ pub(super) fn check_time_after(t: f64, last: Option<f64>, what: &str) -> Result<
         if t <= tc {
             return Err(Error::Invalid(format!(
                 "{what}: time {t} s is not after the last committed time {tc} s (a time may repeat the previous call's, to re-evaluate it, but not go back further)"
+            )));
+        }
+        if what == "advance" && t - tc > MAX_ADVANCE_S {
+            return Err(Error::Invalid(format!(
+                "{what}: time {t} s is {} s after the last committed time {tc} s; one advance may span at most {MAX_ADVANCE_S} s (send times in between)",
+                t - tc
             )));
         }
     }
