@@ -293,3 +293,76 @@ fn combined_fixtures_are_reproduced_by_the_reference() {
         .expect("running make_cases.py --verify");
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
 }
+
+/// A three-segment body with a wall on every segment and the belt on the middle one, so that
+/// the fused kernels' point columns run over every segment count.
+fn three_segments_every_block() -> CombinedFile {
+    let mut m = CombinedFile::example_model();
+    m.segments.push(m.segments[1].clone());
+    m.segments[2].name = "hat".into();
+    m.segments[2].initial_angle_deg = Some(occufit::modelfile::combined::PitchRoll { pitch: Some(20.0), roll: Some(-10.0) });
+    m.controller.gains.sagittal.push(m.controller.gains.sagittal[1]);
+    m.controller.gains.lateral.push(m.controller.gains.lateral[1]);
+    m.controller.reference_weights = Some(vec![0.0, 0.4, 0.2]);
+    let contacts = m.contacts.as_mut().unwrap();
+    let mut c1 = contacts[0].clone();
+    c1.segment = occufit::modelfile::blocks::SegmentRef::Name("head".into());
+    c1.at_m = 0.1;
+    c1.offset_y_m = Some(0.05);
+    let mut c2 = contacts[1].clone();
+    c2.segment = occufit::modelfile::blocks::SegmentRef::Name("hat".into());
+    c2.at_m = 0.2;
+    c2.offset_x_m = Some(-0.03);
+    contacts.extend([c1, c2]);
+    m.belt.as_mut().unwrap().segment = occufit::modelfile::blocks::SegmentRef::Name("head".into());
+    m.belt.as_mut().unwrap().at_m = 0.12;
+    m
+}
+
+/// The integrator's fused kernels (`Body25::acceleration`: `M` and `Q_field - b` in one pass,
+/// the blocks through projected point columns; `Chain25::inverse_dynamics`, the coupled
+/// controller's `M v + b - Q_field` without `M`) equal the module's terms one by one (`M`, `b`,
+/// `Q_field`, the point Jacobians) at random states, loads, torques and contact modes. The
+/// tolerance is round-off: a wrong term would differ by its own size, O(1) here.
+fn fused_equals_term_by_term<const Q: usize>(m: &CombinedFile, seed: u64) {
+    use occufit::model::combined::all_axes;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+    let body = Body25::<Q>::new(m);
+    let ctl = &body.chain;
+    let mut runner = TestRunner::new_with_rng(Config { cases: 400, ..Config::default() }, TestRng::from_seed(RngAlgorithm::ChaCha, &[seed as u8; 32]));
+    let n_el = body.elements();
+    let strat = (
+        proptest::collection::vec(-0.6f64..0.6, Q),
+        proptest::collection::vec(-4.0f64..4.0, Q),
+        proptest::collection::vec(-100.0f64..100.0, Q),
+        0u64..(1u64 << n_el),
+        -8.0f64..8.0,
+        -8.0f64..8.0,
+        0.0f64..0.5,
+    );
+    runner
+        .run(&strat, |(dq, w, e, modes, ax, ay, t)| {
+            let q = body.q0 + SVector::<f64, Q>::from_column_slice(&dq);
+            let w = SVector::<f64, Q>::from_column_slice(&w);
+            let e = SVector::<f64, Q>::from_column_slice(&e);
+            let tr = Trig25::of(&q);
+            let fused = body.acceleration(t, &tr, &q, &w, ax, ay, &e, modes);
+            let terms = body.acceleration_term_by_term(t, &tr, &q, &w, ax, ay, &e, modes);
+            let scale = 1.0 + terms.abs().max();
+            prop_assert!((fused - terms).abs().max() <= 1e-11 * scale, "acceleration {fused} vs {terms}");
+            let axes = all_axes(&tr, Q / 2);
+            let id = ctl.inverse_dynamics(&tr, &axes, &w, &e, [-ax, -ay, -ctl.gravity_mps2]);
+            let ax_n = &axes[..Q / 2];
+            let want = ctl.mass_matrix(&tr, ax_n) * e + ctl.bias(&tr, ax_n, &w) - ctl.field(ax_n, ax, ay);
+            prop_assert!((id - want).abs().max() <= 1e-11 * (1.0 + want.abs().max()), "inverse dynamics {id} vs {want}");
+            Ok(())
+        })
+        .unwrap();
+}
+
+#[test]
+fn the_fused_kernels_equal_the_terms_one_by_one() {
+    fused_equals_term_by_term::<4>(&CombinedFile::example_model(), 7);
+    fused_equals_term_by_term::<6>(&three_segments_every_block(), 11);
+}

@@ -141,11 +141,7 @@ impl<const Q: usize> Controller25<Q> {
         let ch = &self.internal;
         let n = Q / 2;
         match self.kind {
-            InternalModel::Coupled => {
-                let ax = all_axes(tr, n);
-                let ax = &ax[..n];
-                ch.mass_matrix(tr, ax) * v + ch.bias(tr, ax, w) - ch.field(ax, a_hat[0], a_hat[1])
-            }
+            InternalModel::Coupled => ch.inverse_dynamics(tr, &all_axes(tr, n), w, &v, [-a_hat[0], -a_hat[1], -ch.gravity_mps2]),
             InternalModel::Planar => {
                 // The sagittal law on the theta rows (a^_h = a^_x), the lateral one on the psi
                 // rows (a^_h = -a^_y): M(phi) v + b(phi, phi') - G (g sin phi - a^_h cos phi).

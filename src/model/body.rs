@@ -133,28 +133,40 @@ impl<const N: usize> TrigCache<N> {
     pub fn new() -> Self {
         TrigCache { phi: [f64::NAN; N], s: [0.0; N], c: [1.0; N] }
     }
-    /// Sines and cosines of `phi`.
+    /// Sines and cosines of `phi`: from the cached angle by the angle-addition series where
+    /// `|phi - cached| <= 0.05` (error below 1e-17), else by libm (and cached). A refreshed entry
+    /// goes through the series with a zero difference, which returns it exactly, so that the
+    /// series runs branch-free over every entry.
     #[inline]
     pub fn get(&mut self, phi: &SVector<f64, N>) -> Trig<N> {
+        let mut d = [0.0f64; N];
+        let mut near = true;
+        for j in 0..N {
+            d[j] = phi[j] - self.phi[j];
+            near &= d[j].abs() <= 0.05;
+        }
+        if !near {
+            for j in 0..N {
+                // A NaN difference (the empty cache) is refreshed too.
+                if d[j].abs() > 0.05 || d[j].is_nan() {
+                    let (a, b) = phi[j].sin_cos();
+                    self.phi[j] = phi[j];
+                    self.s[j] = a;
+                    self.c[j] = b;
+                    d[j] = 0.0;
+                }
+            }
+        }
         let mut sn = SVector::<f64, N>::zeros();
         let mut cs = SVector::<f64, N>::zeros();
         for j in 0..N {
-            let d = phi[j] - self.phi[j];
-            if d.abs() <= 0.05 {
-                let d2 = d * d;
-                // Horner forms of the series with reciprocal constants (no division).
-                let cd = 1.0 - d2 * (1.0 / 2.0) * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0))));
-                let sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)))));
-                sn[j] = self.s[j] * cd + self.c[j] * sd;
-                cs[j] = self.c[j] * cd - self.s[j] * sd;
-            } else {
-                let (a, b) = phi[j].sin_cos();
-                self.phi[j] = phi[j];
-                self.s[j] = a;
-                self.c[j] = b;
-                sn[j] = a;
-                cs[j] = b;
-            }
+            let d = d[j];
+            let d2 = d * d;
+            // Horner forms of the series with reciprocal constants (no division).
+            let cd = 1.0 - d2 * (1.0 / 2.0) * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0))));
+            let sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)))));
+            sn[j] = self.s[j] * cd + self.c[j] * sd;
+            cs[j] = self.c[j] * cd - self.s[j] * sd;
         }
         Trig { s: sn, c: cs }
     }

@@ -105,6 +105,22 @@ fn side_axes<const Q: usize>(tr: &Trig25<Q>, n: usize, s: usize) -> [[f64; 3]; 4
     [[ct, 0.0, -st], [sp * st, cp, sp * ct], [-st, 0.0, -ct], [sp * ct, 0.0, -sp * st]]
 }
 
+/// Per segment the axis' acceleration at `q'' = 0`, `u_tt theta'^2 + 2 u_tp theta' psi' +
+/// u_pp psi'^2` (the first `n = Q / 2` entries).
+#[inline]
+fn velocity_accelerations<const Q: usize>(tr: &Trig25<Q>, w: &SVector<f64, Q>) -> [[f64; 3]; Q] {
+    let n = Q / 2;
+    let mut acc = [[0.0f64; 3]; Q];
+    for j in 0..n {
+        let (st, ct, sp, cp) = (tr.s[j], tr.c[j], tr.s[n + j], tr.c[n + j]);
+        let (td, pd) = (w[j], w[n + j]);
+        let (t2p2, tp2, p2) = (td * td + pd * pd, 2.0 * td * pd, pd * pd);
+        // u_tt = (-cp st, 0, -cp ct), u_tp = (-sp ct, 0, sp st), u_pp = (-cp st, sp, -cp ct).
+        acc[j] = [-cp * st * t2p2 - sp * ct * tp2, sp * p2, -cp * ct * t2p2 + sp * st * tp2];
+    }
+    acc
+}
+
 impl<const Q: usize> Chain25<Q> {
     /// From the segments (plant or internal model), base first.
     pub fn new(segs: &[Segment25], gravity_mps2: f64) -> Self {
@@ -206,6 +222,83 @@ impl<const Q: usize> Chain25<Q> {
             q[n + i] = self.gamma[i] * dot(&f, &ax[i].up);
         }
         q
+    }
+
+    /// `M(q)` and `Q_field(q, f) - b(q, q')` in one pass, for a uniform field of specific force
+    /// `f` (m/s^2, vehicle axes) on every segment's mass: the form the integrator solves. With
+    /// `A_j = u''_j` at `q'' = 0`, row `q_i` of the right-hand side is
+    /// `U_qi . (gamma_i f - sum_j mu_ij A_j)` minus the rotational velocity terms, so the bias
+    /// and the field share one dot product per row ([`Chain25::mass_matrix`],
+    /// [`Chain25::bias`] and [`Chain25::field_of`] are the same terms one by one).
+    #[inline]
+    pub fn mass_and_rhs(&self, tr: &Trig25<Q>, ax: &[Axes; Q], w: &SVector<f64, Q>, f: [f64; 3]) -> (SMatrix<f64, Q, Q>, SVector<f64, Q>) {
+        let n = Q / 2;
+        let acc = velocity_accelerations(tr, w);
+        let mut m = SMatrix::<f64, Q, Q>::zeros();
+        let mut r = SVector::<f64, Q>::zeros();
+        for i in 0..n {
+            let g = self.gamma[i];
+            let mut bi = [g * f[0], g * f[1], g * f[2]];
+            for j in 0..n {
+                let mij = self.mu[(i, j)];
+                for d in 0..3 {
+                    bi[d] -= mij * acc[j][d];
+                }
+            }
+            let (sp, cp) = (tr.s[n + i], tr.c[n + i]);
+            let rot = (self.j_ax[i] - self.j_sag[i]) * 2.0 * sp * cp;
+            let (a, b) = (&ax[i].ut, &ax[i].up);
+            // U_th has no y component.
+            r[i] = a[0] * bi[0] + a[2] * bi[2] - w[i] * w[n + i] * rot;
+            r[n + i] = dot(b, &bi) + 0.5 * w[i] * w[i] * rot;
+            m[(i, i)] = (self.mu[(i, i)] + self.j_sag[i]) * cp * cp + self.j_ax[i] * sp * sp;
+            m[(n + i, n + i)] = self.mu[(i, i)] + self.j_lat[i];
+            for j in (i + 1)..n {
+                let mij = self.mu[(i, j)];
+                let (c, d) = (&ax[j].ut, &ax[j].up);
+                let tt = mij * (a[0] * c[0] + a[2] * c[2]);
+                let pp = mij * dot(b, d);
+                let tp = mij * (a[0] * d[0] + a[2] * d[2]);
+                let pt = mij * (b[0] * c[0] + b[2] * c[2]);
+                (m[(i, j)], m[(j, i)]) = (tt, tt);
+                (m[(n + i, n + j)], m[(n + j, n + i)]) = (pp, pp);
+                (m[(i, n + j)], m[(n + j, i)]) = (tp, tp);
+                (m[(n + i, j)], m[(j, n + i)]) = (pt, pt);
+            }
+        }
+        (m, r)
+    }
+
+    /// `M(q) v + b(q, q') - Q_field(q, f)`: the computed-torque command of this chain as its
+    /// internal model, in one pass (row `q_i`: `U_qi . (sum_j mu_ij u''_j - gamma_i f)` plus the
+    /// rotational terms, `u''_j` the axes' accelerations at `q'' = v`), without forming `M`.
+    #[inline]
+    pub fn inverse_dynamics(&self, tr: &Trig25<Q>, ax: &[Axes; Q], w: &SVector<f64, Q>, v: &SVector<f64, Q>, f: [f64; 3]) -> SVector<f64, Q> {
+        let n = Q / 2;
+        let mut acc = velocity_accelerations(tr, w);
+        for j in 0..n {
+            let (a, b) = (&ax[j].ut, &ax[j].up);
+            for d in 0..3 {
+                acc[j][d] += a[d] * v[j] + b[d] * v[n + j];
+            }
+        }
+        let mut e = SVector::<f64, Q>::zeros();
+        for i in 0..n {
+            let g = self.gamma[i];
+            let mut bi = [-g * f[0], -g * f[1], -g * f[2]];
+            for j in 0..n {
+                let mij = self.mu[(i, j)];
+                for d in 0..3 {
+                    bi[d] += mij * acc[j][d];
+                }
+            }
+            let (sp, cp) = (tr.s[n + i], tr.c[n + i]);
+            let rot = (self.j_ax[i] - self.j_sag[i]) * 2.0 * sp * cp;
+            let (a, b) = (&ax[i].ut, &ax[i].up);
+            e[i] = a[0] * bi[0] + a[2] * bi[2] + (self.j_sag[i] * cp * cp + self.j_ax[i] * sp * sp) * v[i] + w[i] * w[n + i] * rot;
+            e[n + i] = dot(b, &bi) + self.j_lat[i] * v[n + i] - 0.5 * w[i] * w[i] * rot;
+        }
+        e
     }
 
     /// Kinetic energy.
@@ -402,48 +495,29 @@ impl<const Q: usize> Body25<Q> {
         PointKin25 { p, jac, v }
     }
 
-    /// Position and velocity of a body point (what [`Body25::kin`] gives without the Jacobian).
-    #[inline]
-    pub fn pos_vel(&self, pt: &Point25, tr: &Trig25<Q>, w: &SVector<f64, Q>) -> ([f64; 3], [f64; 3]) {
-        let n = self.n();
-        let mut p = [0.0; 3];
-        let mut v = [0.0; 3];
-        for j in 0..pt.seg {
-            let a = axes(tr, n, j);
-            let l = self.lengths[j];
-            let (wt, wp) = (l * w[j], l * w[n + j]);
-            for d in 0..3 {
-                p[d] += l * a.u[d];
-                v[d] += a.ut[d] * wt + a.up[d] * wp;
-            }
-        }
-        let s = pt.seg;
-        let a = axes(tr, n, s);
-        let [ex, ey, dex_dt, dey_dt] = side_axes(tr, n, s);
-        let (wt, wp) = (w[s], w[n + s]);
-        for d in 0..3 {
-            p[d] += pt.d * a.u[d] + pt.ox * ex[d] + pt.oy * ey[d];
-            v[d] += (pt.d * a.ut[d] + pt.ox * dex_dt[d] + pt.oy * dey_dt[d]) * wt + (pt.d * a.up[d] + pt.oy * a.u[d]) * wp;
-        }
-        (p, v)
-    }
-
     /// Switching function of element `i`: positive while it transmits force.
     #[inline]
     pub fn switching(&self, i: usize, t: f64, tr: &Trig25<Q>, w: &SVector<f64, Q>) -> f64 {
+        self.switching_ax(i, t, tr, &all_axes(tr, self.n()), w)
+    }
+
+    /// [`Body25::switching`] with the axes `ax` of `tr` at hand.
+    #[inline]
+    pub fn switching_ax(&self, i: usize, t: f64, tr: &Trig25<Q>, ax: &[Axes; Q], w: &SVector<f64, Q>) -> f64 {
         if i < self.walls.len() {
             let wl = &self.walls[i];
-            let (p, v) = self.pos_vel(&wl.point, tr, w);
+            let (p, cols) = self.point_columns(&wl.point, tr, ax);
+            let (_, rate) = Self::project(wl.point.seg, &wl.nu, &cols, w);
             let delta = dot(&wl.nu, &p) - wl.reach_m;
-            let rate = dot(&wl.nu, &v);
             delta.min(wl.k * delta + wl.c * rate)
         } else {
             let b = self.belt.as_ref().expect("element index in range");
-            let (p, v) = self.pos_vel(&b.point, tr, w);
+            let (p, cols) = self.point_columns(&b.point, tr, ax);
             let dx = [p[0] - b.anchor[0], p[1] - b.anchor[1], p[2] - b.anchor[2]];
             let l = dot(&dx, &dx).sqrt();
+            let (_, rate) = Self::project(b.point.seg, &dx, &cols, w);
             let eps = l - b.rest_m + retraction(&b.table, t);
-            eps.min(b.k * eps + b.c * (dot(&dx, &v) / l))
+            eps.min(b.k * eps + b.c * (rate / l))
         }
     }
 
@@ -477,10 +551,38 @@ impl<const Q: usize> Body25<Q> {
         (0..self.elements()).filter(|&i| self.switching(i, t, &tr, w) > 0.0).fold(0u64, |m, i| m | (1 << i))
     }
 
-    /// Generalised forces of the passive joints, and of the contacts and belt in `modes`.
+    /// Position of a body point and the columns `dP/dq` of the rows that move it: `theta_j` in
+    /// `cols[j]` and `psi_j` in `cols[n + j]` for `j <= seg` (the others zero).
     #[inline]
-    pub fn generalised(&self, t: f64, tr: &Trig25<Q>, q: &SVector<f64, Q>, w: &SVector<f64, Q>, modes: u64) -> SVector<f64, Q> {
-        let mut g = SVector::<f64, Q>::zeros();
+    fn point_columns(&self, pt: &Point25, tr: &Trig25<Q>, ax: &[Axes; Q]) -> ([f64; 3], [[f64; 3]; Q]) {
+        let n = Q / 2;
+        let mut p = [0.0; 3];
+        let mut cols = [[0.0; 3]; Q];
+        for j in 0..n {
+            if j >= pt.seg {
+                break;
+            }
+            let l = self.lengths[j];
+            for d in 0..3 {
+                p[d] += l * ax[j].u[d];
+                cols[j][d] = l * ax[j].ut[d];
+                cols[n + j][d] = l * ax[j].up[d];
+            }
+        }
+        let s = pt.seg;
+        let a = &ax[s];
+        let [ex, ey, dex_dt, dey_dt] = side_axes(tr, n, s);
+        for d in 0..3 {
+            p[d] += pt.d * a.u[d] + pt.ox * ex[d] + pt.oy * ey[d];
+            cols[s][d] = pt.d * a.ut[d] + pt.ox * dex_dt[d] + pt.oy * dey_dt[d];
+            cols[n + s][d] = pt.d * a.up[d] + pt.oy * a.u[d];
+        }
+        (p, cols)
+    }
+
+    /// Passive-joint torques into `g`.
+    #[inline]
+    fn add_springs(&self, q: &SVector<f64, Q>, w: &SVector<f64, Q>, g: &mut SVector<f64, Q>) {
         for sp in &self.springs {
             let r = sp.row;
             let (th, thd, th0) = if sp.base { (q[r], w[r], self.q0[r]) } else { (q[r] - q[r - 1], w[r] - w[r - 1], self.q0[r] - self.q0[r - 1]) };
@@ -491,9 +593,84 @@ impl<const Q: usize> Body25<Q> {
                 g[r - 1] -= tau;
             }
         }
-        if modes == 0 {
-            return g;
+    }
+
+    /// The generalised force `-f v . dP/dq` of a force `-f v` on a point with columns `cols`
+    /// (rows `j <= seg`, `n + j`), into `g`; `proj[r] = v . dP/dq_r` as computed first.
+    #[inline]
+    fn push_along(seg: usize, proj: &[f64; Q], f: f64, g: &mut SVector<f64, Q>) {
+        let n = Q / 2;
+        for j in 0..n {
+            if j > seg {
+                break;
+            }
+            g[j] -= f * proj[j];
+            g[n + j] -= f * proj[n + j];
         }
+    }
+
+    /// `v . dP/dq_r` for the rows moving a point on segment `seg`, and `v . P'`.
+    #[inline]
+    fn project(seg: usize, v: &[f64; 3], cols: &[[f64; 3]; Q], w: &SVector<f64, Q>) -> ([f64; Q], f64) {
+        let n = Q / 2;
+        let mut proj = [0.0; Q];
+        let mut rate = 0.0;
+        for j in 0..n {
+            if j > seg {
+                break;
+            }
+            for r in [j, n + j] {
+                proj[r] = dot(v, &cols[r]);
+                rate += proj[r] * w[r];
+            }
+        }
+        (proj, rate)
+    }
+
+    /// The blocks' generalised forces with the axes `ax` of `tr` at hand.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn generalised_ax(&self, t: f64, tr: &Trig25<Q>, ax: &[Axes; Q], q: &SVector<f64, Q>, w: &SVector<f64, Q>, modes: u64, g: &mut SVector<f64, Q>) {
+        self.add_springs(q, w, g);
+        if modes == 0 {
+            return;
+        }
+        for (i, wl) in self.walls.iter().enumerate() {
+            if modes & (1 << i) == 0 {
+                continue;
+            }
+            let (p, cols) = self.point_columns(&wl.point, tr, ax);
+            let (proj, rate) = Self::project(wl.point.seg, &wl.nu, &cols, w);
+            let f = wl.k * (dot(&wl.nu, &p) - wl.reach_m) + wl.c * rate;
+            Self::push_along(wl.point.seg, &proj, f, g);
+        }
+        if let Some(b) = &self.belt {
+            if modes & (1 << self.walls.len()) != 0 {
+                let (p, cols) = self.point_columns(&b.point, tr, ax);
+                let dx = [p[0] - b.anchor[0], p[1] - b.anchor[1], p[2] - b.anchor[2]];
+                let l = dot(&dx, &dx).sqrt();
+                let inv_l = 1.0 / l;
+                let (proj, rate) = Self::project(b.point.seg, &dx, &cols, w);
+                let eps = l - b.rest_m + retraction(&b.table, t);
+                let tension = b.k * eps + b.c * rate * inv_l;
+                Self::push_along(b.point.seg, &proj, tension * inv_l, g);
+            }
+        }
+    }
+
+    /// Generalised forces of the passive joints, and of the contacts and belt in `modes`.
+    #[inline]
+    pub fn generalised(&self, t: f64, tr: &Trig25<Q>, q: &SVector<f64, Q>, w: &SVector<f64, Q>, modes: u64) -> SVector<f64, Q> {
+        let mut g = SVector::<f64, Q>::zeros();
+        self.generalised_ax(t, tr, &all_axes(tr, self.n()), q, w, modes, &mut g);
+        g
+    }
+
+    /// The blocks' generalised forces term by term from the point Jacobians ([`Body25::kin`]):
+    /// the reference [`Body25::generalised`] is checked against.
+    pub fn generalised_term_by_term(&self, t: f64, tr: &Trig25<Q>, q: &SVector<f64, Q>, w: &SVector<f64, Q>, modes: u64) -> SVector<f64, Q> {
+        let mut g = SVector::<f64, Q>::zeros();
+        self.add_springs(q, w, &mut g);
         let n = self.n();
         for (i, wl) in self.walls.iter().enumerate() {
             if modes & (1 << i) == 0 {
@@ -532,16 +709,36 @@ impl<const Q: usize> Body25<Q> {
         e: &SVector<f64, Q>,
         modes: u64,
     ) -> SVector<f64, Q> {
+        let ax = all_axes(tr, self.n());
+        let (m, mut rhs) = self.chain.mass_and_rhs(tr, &ax, w, [-a_x, -a_y, -self.chain.gravity_mps2]);
+        rhs += e;
+        if !self.springs.is_empty() || modes != 0 {
+            self.generalised_ax(t, tr, &ax, q, w, modes, &mut rhs);
+        }
+        solve(m, rhs)
+    }
+
+    /// [`Body25::acceleration`] from the terms of the module's header one by one (`M`, `b`,
+    /// `Q_field` and the blocks through the point Jacobians): the reference the fused kernel is
+    /// checked against.
+    #[allow(clippy::too_many_arguments)]
+    pub fn acceleration_term_by_term(
+        &self,
+        t: f64,
+        tr: &Trig25<Q>,
+        q: &SVector<f64, Q>,
+        w: &SVector<f64, Q>,
+        a_x: f64,
+        a_y: f64,
+        e: &SVector<f64, Q>,
+        modes: u64,
+    ) -> SVector<f64, Q> {
         let n = self.n();
         let ax = all_axes(tr, n);
         let ax = &ax[..n];
         let ch = &self.chain;
-        let m = ch.mass_matrix(tr, ax);
-        let mut rhs = ch.field(ax, a_x, a_y) - ch.bias(tr, ax, w) + e;
-        if !self.springs.is_empty() || modes != 0 {
-            rhs += self.generalised(t, tr, q, w, modes);
-        }
-        solve(m, rhs)
+        let rhs = ch.field(ax, a_x, a_y) - ch.bias(tr, ax, w) + e + self.generalised_term_by_term(t, tr, q, w, modes);
+        crate::model::solve_spd(ch.mass_matrix(tr, ax), rhs)
     }
 
     /// `M(q)^-1 Q_a`: the accelerations of the vehicle load `(a_x, a_y)` alone (no gravity,

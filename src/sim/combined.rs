@@ -17,7 +17,7 @@
 use crate::control::combined::{Controller25, Schedule25};
 use crate::error::{Error, Result};
 use crate::model::body::TrigCache;
-use crate::model::combined::{projected, Body25, Trig25};
+use crate::model::combined::{all_axes, projected, Body25, Trig25};
 use crate::modelfile::combined::CombinedFile;
 use crate::modelfile::Gains;
 use crate::signal::Loads;
@@ -359,10 +359,11 @@ fn walk<const Q: usize>(
                 let (yn, k) = step(rhs, &a_at, &y, ta, hh, tb_eval, modes);
                 let mut first: Option<(f64, usize)> = None;
                 if n_el > 0 {
-                    let trn = Trig25::of(&yn.q);
+                    let trn = trig_of(&mut rhs.trig, &yn.q);
+                    let axn = all_axes(&trn, Q / 2);
                     for i in 0..n_el {
                         let on = modes & (1 << i) != 0;
-                        if (body.switching(i, ta + hh, &trn, &yn.w) > 0.0) != on {
+                        if (body.switching_ax(i, ta + hh, &trn, &axn, &yn.w) > 0.0) != on {
                             let th = locate(body, i, on, ta, hh, &y, &k);
                             if first.is_none_or(|(f, _)| th < f) {
                                 first = Some((th, i));
