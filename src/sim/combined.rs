@@ -7,7 +7,7 @@
 //!   delay `d`, the pulse's sample times, `t_start`, both `tp` and every located switch `+ d`;
 //!   between knots equal steps of at most `min(max_step_s, d, 2 tau_min)`;
 //! - contacts and the belt keep a fixed mode over a step; a sign change of a switching function
-//!   is located on the step's continuous extension (Illinois, to [`LOCATE_TOL_S`]), the step is
+//!   is located on the step's continuous extension (Illinois, to [`rk4::LOCATE_TOL_S`]), the step is
 //!   redone up to it and the mode flips;
 //! - the delayed sensed state is the third-order continuous extension of the stored steps;
 //! - the fast path ([`CombinedPrepared::closed_form`]): with the `coupled` internal model equal
@@ -21,64 +21,12 @@ use crate::model::combined::{all_axes, projected, Body25, Trig25};
 use crate::modelfile::combined::CombinedFile;
 use crate::modelfile::Gains;
 use crate::signal::Loads;
-use crate::sim::ext::{dense_weights, step_bound_of, End, Walk, LOCATE_TOL_S};
+use crate::sim::ext::{step_bound_of, End, Walk};
+use crate::sim::rk4::{self, Rec, Y};
 use crate::sim::{no_finite_motion, SimOptions, Trace};
 use nalgebra::SVector;
 
 pub mod stepping;
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Y<const Q: usize> {
-    q: SVector<f64, Q>,
-    w: SVector<f64, Q>,
-    x1: SVector<f64, Q>,
-    x2: SVector<f64, Q>,
-}
-
-impl<const Q: usize> Y<Q> {
-    #[inline]
-    fn axpy(&self, k: &Y<Q>, h: f64) -> Y<Q> {
-        Y { q: self.q + k.q * h, w: self.w + k.w * h, x1: self.x1 + k.x1 * h, x2: self.x2 + k.x2 * h }
-    }
-    #[inline]
-    fn rk4(&self, k: &[Y<Q>; 4], h: f64) -> Y<Q> {
-        let c = h / 6.0;
-        let f = |a: &SVector<f64, Q>, b: &SVector<f64, Q>, cc: &SVector<f64, Q>, d: &SVector<f64, Q>| (a + (b + cc) * 2.0 + d) * c;
-        Y {
-            q: self.q + f(&k[0].q, &k[1].q, &k[2].q, &k[3].q),
-            w: self.w + f(&k[0].w, &k[1].w, &k[2].w, &k[3].w),
-            x1: self.x1 + f(&k[0].x1, &k[1].x1, &k[2].x1, &k[3].x1),
-            x2: self.x2 + f(&k[0].x2, &k[1].x2, &k[2].x2, &k[3].x2),
-        }
-    }
-}
-
-#[derive(Debug, Clone, Copy)]
-struct Rec<const Q: usize> {
-    t: f64,
-    h: f64,
-    q: SVector<f64, Q>,
-    w: SVector<f64, Q>,
-    kq: [SVector<f64, Q>; 4],
-    kw: [SVector<f64, Q>; 4],
-}
-
-impl<const Q: usize> Rec<Q> {
-    fn of(t: f64, h: f64, y: &Y<Q>, k: &[Y<Q>; 4]) -> Self {
-        Rec { t, h, q: y.q, w: y.w, kq: [k[0].q, k[1].q, k[2].q, k[3].q], kw: [k[0].w, k[1].w, k[2].w, k[3].w] }
-    }
-    #[inline]
-    fn at(&self, th: f64) -> (SVector<f64, Q>, SVector<f64, Q>) {
-        let b = dense_weights(th);
-        let mut p = self.q;
-        let mut w = self.w;
-        for ((kq, kw), bi) in self.kq.iter().zip(&self.kw).zip(b) {
-            p += kq * (self.h * bi);
-            w += kw * (self.h * bi);
-        }
-        (p, w)
-    }
-}
 
 struct Rhs<'a, const Q: usize> {
     body: &'a Body25<Q>,
@@ -230,16 +178,14 @@ pub struct Out25<'a, const Q: usize> {
     pub tension_n: Option<&'a mut [f64]>,
 }
 
-impl<const Q: usize> Walk<Y<Q>> {
-    /// At rest in the initial posture at the first sample, the lags holding the command for the
-    /// body at rest.
-    fn at_start(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads) -> Self {
-        let t_start = loads.t_start();
-        let zero = SVector::<f64, Q>::zeros();
-        let a0 = [loads.x.at(t_start), loads.y.at(t_start)];
-        let u0 = ctl.command(t_start, &Trig25::of(&body.q0), &body.q0, &zero, ctl.perceived(t_start, a0, loads));
-        Walk::resting(Y { q: body.q0, w: zero, x1: u0, x2: u0 }, t_start, body.modes_of(t_start, &body.q0, &zero))
-    }
+/// At rest in the initial posture at the first sample, the lags holding the command for the body
+/// at rest.
+fn walk_at_start<const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads) -> Walk<Y<Q>> {
+    let t_start = loads.t_start();
+    let zero = SVector::<f64, Q>::zeros();
+    let a0 = [loads.x.at(t_start), loads.y.at(t_start)];
+    let u0 = ctl.command(t_start, &Trig25::of(&body.q0), &body.q0, &zero, ctl.perceived(t_start, a0, loads));
+    Walk::resting(Y { q: body.q0, w: zero, x1: u0, x2: u0 }, t_start, body.modes_of(t_start, &body.q0, &zero))
 }
 
 impl<'a, const Q: usize> Rhs<'a, Q> {
@@ -325,15 +271,14 @@ fn walk<const Q: usize>(
             // [t, b] (the inputs are linear there), so zero at both ends means the exact
             // solution is constant and the interval is skipped. f(t) equals the previous
             // interval's f(b-) unless the perceived load jumps at t (t = tp).
-            let z = |f: &Y<Q>| f.q.iter().chain(f.w.iter()).chain(f.x1.iter()).chain(f.x2.iter()).all(|&v| v == 0.0);
             let at_tp = tps.iter().any(|&tp| (t - tp).abs() <= 1e-12);
-            let f0_zero = (rest_checked_until == t && !at_tp) || z(&rhs.eval(t, a_at(t), &y, modes));
+            let f0_zero = (rest_checked_until == t && !at_tp) || rhs.eval(t, a_at(t), &y, modes).is_zero();
             let bl = b.next_down();
             let consistent = (0..n_el).all(|i| {
                 let on = modes & (1 << i) != 0;
                 [t, bl].iter().all(|&x| (body.switching(i, x, &trig0, &zero) > 0.0) == on)
             });
-            if f0_zero && consistent && z(&rhs.eval(bl, a_at(bl), &y, modes)) {
+            if f0_zero && consistent && rhs.eval(bl, a_at(bl), &y, modes).is_zero() {
                 t = b;
                 rest_checked_until = b;
                 reached(b, &y);
@@ -426,7 +371,7 @@ fn integrate<const Q: usize>(
     let t_end = t_stop.unwrap_or_else(|| out_times.last().copied().unwrap_or(t_start)).max(t_start);
     let stat = knots(body, ctl, loads, out_times, t_start, t_end);
     let mut rhs = Rhs::new(body, ctl, loads, perfect);
-    let mut w = Walk::at_start(body, ctl, loads);
+    let mut w = walk_at_start(body, ctl, loads);
     let mut oi = 0;
     let mut record = |b: f64, y: &Y<Q>| {
         while oi < out_times.len() && out_times[oi] <= b + 1e-12 {
@@ -451,60 +396,16 @@ fn integrate<const Q: usize>(
     (q, w.y.w, finished)
 }
 
+/// One RK4 step of length `hh` from `ta`; the last stage is evaluated at `tb_eval`.
 #[inline]
 fn step<const Q: usize>(rhs: &mut Rhs<'_, Q>, a: &impl Fn(f64) -> [f64; 2], y: &Y<Q>, ta: f64, hh: f64, tb_eval: f64, modes: u64) -> (Y<Q>, [Y<Q>; 4]) {
-    let tm = ta + 0.5 * hh;
-    let k1 = rhs.eval(ta, a(ta), y, modes);
-    let k2 = rhs.eval(tm, a(tm), &y.axpy(&k1, 0.5 * hh), modes);
-    let k3 = rhs.eval(tm, a(tm), &y.axpy(&k2, 0.5 * hh), modes);
-    let k4 = rhs.eval(tb_eval, a(tb_eval), &y.axpy(&k3, hh), modes);
-    let k = [k1, k2, k3, k4];
-    (y.rk4(&k, hh), k)
+    rk4::step(|t, y| rhs.eval(t, a(t), y, modes), y, ta, hh, tb_eval)
 }
 
+/// The fraction of the step at which element `i`'s switching function leaves its mode's side
+/// (`on`: positive), on the step's continuous extension; returned on the new side.
 fn locate<const Q: usize>(body: &Body25<Q>, i: usize, on: bool, ta: f64, hh: f64, y: &Y<Q>, k: &[Y<Q>; 4]) -> f64 {
-    let rec = Rec::of(ta, hh, y, k);
-    let g = |th: f64| {
-        let (p, w) = rec.at(th);
-        let s = body.switching(i, ta + th * hh, &Trig25::of(&p), &w);
-        if on {
-            s
-        } else {
-            -s
-        }
-    };
-    let (mut lo, mut hi) = (0.0f64, 1.0f64);
-    let (mut glo, mut ghi) = (g(lo), g(hi));
-    if glo <= 0.0 {
-        return 0.0;
-    }
-    let mut side = 0i32;
-    for _ in 0..100 {
-        if (hi - lo) * hh <= LOCATE_TOL_S {
-            break;
-        }
-        let mut x = (lo * ghi - hi * glo) / (ghi - glo);
-        if !(x > lo && x < hi) {
-            x = 0.5 * (lo + hi);
-        }
-        let gx = g(x);
-        if gx > 0.0 {
-            lo = x;
-            glo = gx;
-            if side == 1 {
-                ghi *= 0.5;
-            }
-            side = 1;
-        } else {
-            hi = x;
-            ghi = gx;
-            if side == -1 {
-                glo *= 0.5;
-            }
-            side = -1;
-        }
-    }
-    hi
+    rk4::locate(on, ta, hh, y, k, |t, p, w| body.switching(i, t, &Trig25::of(p), w))
 }
 
 /// A combined model file turned into its plant and controller of `Q = 2n` coordinates, ready

@@ -27,72 +27,11 @@
 use crate::control::muscles::Muscles;
 use crate::model::body::{Body, Trig, TrigCache};
 use crate::signal::Pulse;
+use crate::sim::rk4::{self, Rec, Y};
 use crate::sim::SimOptions;
 use nalgebra::SVector;
 
 pub mod stepping;
-
-/// The integrated state: angles, rates and up to two lag states per joint torque.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Y<const N: usize> {
-    phi: SVector<f64, N>,
-    w: SVector<f64, N>,
-    x1: SVector<f64, N>,
-    x2: SVector<f64, N>,
-}
-
-impl<const N: usize> Y<N> {
-    #[inline]
-    fn axpy(&self, k: &Y<N>, h: f64) -> Y<N> {
-        Y { phi: self.phi + k.phi * h, w: self.w + k.w * h, x1: self.x1 + k.x1 * h, x2: self.x2 + k.x2 * h }
-    }
-    #[inline]
-    fn rk4(&self, k: &[Y<N>; 4], h: f64) -> Y<N> {
-        let c = h / 6.0;
-        let f = |a: &SVector<f64, N>, b: &SVector<f64, N>, cc: &SVector<f64, N>, d: &SVector<f64, N>| (a + (b + cc) * 2.0 + d) * c;
-        Y {
-            phi: self.phi + f(&k[0].phi, &k[1].phi, &k[2].phi, &k[3].phi),
-            w: self.w + f(&k[0].w, &k[1].w, &k[2].w, &k[3].w),
-            x1: self.x1 + f(&k[0].x1, &k[1].x1, &k[2].x1, &k[3].x1),
-            x2: self.x2 + f(&k[0].x2, &k[1].x2, &k[2].x2, &k[3].x2),
-        }
-    }
-}
-
-/// Weights of RK4's third-order continuous extension at `theta` in [0, 1] (also of the 2.5D
-/// integrator's delay records).
-#[inline]
-pub(super) fn dense_weights(th: f64) -> [f64; 4] {
-    let t2 = th * th;
-    let t3 = t2 * th;
-    let mid = t2 - 2.0 * t3 / 3.0;
-    [th - 1.5 * t2 + 2.0 * t3 / 3.0, mid, mid, -0.5 * t2 + 2.0 * t3 / 3.0]
-}
-
-/// One accepted step, enough to rebuild `(phi, phi')` anywhere inside it.
-#[derive(Debug, Clone, Copy)]
-struct Rec<const N: usize> {
-    t: f64,
-    h: f64,
-    phi: SVector<f64, N>,
-    w: SVector<f64, N>,
-    kp: [SVector<f64, N>; 4],
-    kw: [SVector<f64, N>; 4],
-}
-
-impl<const N: usize> Rec<N> {
-    #[inline]
-    fn at(&self, th: f64) -> (SVector<f64, N>, SVector<f64, N>) {
-        let b = dense_weights(th);
-        let mut p = self.phi;
-        let mut w = self.w;
-        for ((kp, kw), bi) in self.kp.iter().zip(&self.kw).zip(b) {
-            p += kp * (self.h * bi);
-            w += kw * (self.h * bi);
-        }
-        (p, w)
-    }
-}
 
 /// The stored past of the integration, for the delayed sensed state.
 struct History<const N: usize> {
@@ -189,9 +128,7 @@ pub(super) fn step_bound_of(max_step_s: f64, delay_s: f64, lags: &[f64]) -> f64 
     h
 }
 
-/// Switch times are located to this bracket width, s (an error of the impulse of a damped
-/// contact's force jump of at most `c delta' * 1e-10` N s).
-pub const LOCATE_TOL_S: f64 = 1e-10;
+pub use super::rk4::LOCATE_TOL_S;
 
 /// Steps are at most this many times the shortest activation time constant.
 pub const LAG_STEP_FACTOR: f64 = 2.0;
@@ -249,21 +186,21 @@ impl<'a, const N: usize> Rhs<'a, N> {
             self.cache_u = u;
             u
         } else {
-            self.ctl.command(t, tr, &y.phi, &y.w, a_hat)
+            self.ctl.command(t, tr, &y.q, &y.w, a_hat)
         }
     }
 
     #[inline]
     fn eval(&mut self, t: f64, a_h: f64, y: &Y<N>, modes: u64) -> Y<N> {
-        let tr = self.trig.get(&y.phi);
+        let tr = self.trig.get(&y.q);
         let u = self.command_at(t, a_h, &tr, y);
         let (e, dx1, dx2) = match self.ctl.n_lags {
             0 => (u, SVector::zeros(), SVector::zeros()),
             1 => (y.x1, (u - y.x1) * self.inv_tau[0], SVector::zeros()),
             _ => (y.x2, (u - y.x1) * self.inv_tau[0], (y.x1 - y.x2) * self.inv_tau[1]),
         };
-        let acc = self.body.acceleration(t, &tr, &y.phi, &y.w, a_h, &e, modes);
-        Y { phi: y.w, w: acc, x1: dx1, x2: dx2 }
+        let acc = self.body.acceleration(t, &tr, &y.q, &y.w, a_h, &e, modes);
+        Y { q: y.w, w: acc, x1: dx1, x2: dx2 }
     }
 }
 
@@ -333,7 +270,7 @@ impl<const N: usize> Walk<Y<N>> {
         let phi0 = body.phi0;
         let zero = SVector::<f64, N>::zeros();
         let u0 = if !ctl.active { zero } else { ctl.command(t_start, &Trig::of(&phi0), &phi0, &zero, ctl.perceived(t_start, pulse.at(t_start), pulse)) };
-        Walk::resting(Y { phi: phi0, w: zero, x1: u0, x2: u0 }, t_start, body.modes_of(t_start, &phi0, &zero))
+        Walk::resting(Y { q: phi0, w: zero, x1: u0, x2: u0 }, t_start, body.modes_of(t_start, &phi0, &zero))
     }
 }
 
@@ -399,15 +336,14 @@ fn walk<const N: usize>(
         if at_rest {
             // f(t) equals the previous interval's f(b-) (the inputs are continuous) unless the
             // perceived disturbance jumps at t (t = tp).
-            let z = |f: &Y<N>| f.phi.iter().chain(f.w.iter()).chain(f.x1.iter()).chain(f.x2.iter()).all(|&v| v == 0.0);
-            let f0_zero = if rest_checked_until == t && (t - tp).abs() > 1e-12 { true } else { z(&rhs.eval(t, ah(t), &y, modes)) };
+            let f0_zero = if rest_checked_until == t && (t - tp).abs() > 1e-12 { true } else { rhs.eval(t, ah(t), &y, modes).is_zero() };
             let bl = b.next_down();
             let f1 = rhs.eval(bl, ah(bl), &y, modes);
             let consistent = (0..n_el).all(|i| {
                 let on = modes & (1 << i) != 0;
                 [t, bl].iter().all(|&x| (body.switching(i, x, &trig0, &zero) > 0.0) == on)
             });
-            if consistent && f0_zero && z(&f1) {
+            if consistent && f0_zero && f1.is_zero() {
                 t = b;
                 rest_checked_until = b;
                 rhs.hist.rest_until = t;
@@ -440,7 +376,7 @@ fn walk<const N: usize>(
                 // Switches inside the step?
                 let mut first: Option<(f64, usize)> = None;
                 if n_el > 0 {
-                    let trn = rhs.trig.get(&yn.phi);
+                    let trn = rhs.trig.get(&yn.q);
                     for i in 0..n_el {
                         let on = modes & (1 << i) != 0;
                         if (body.switching(i, ta + hh, &trn, &yn.w) > 0.0) != on {
@@ -454,7 +390,7 @@ fn walk<const N: usize>(
                 if let Some((th, i)) = first {
                     w.switches += 1;
                     if opts.max_switches.is_some_and(|m| w.switches > m) {
-                        y.phi = SVector::repeat(f64::NAN);
+                        y.q = SVector::repeat(f64::NAN);
                         break 'run false;
                     }
                     let hs = th * hh;
@@ -501,12 +437,12 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
     let mut oi = 0;
     let mut record = |b: f64, y: &Y<N>| {
         while oi < out_times.len() && out_times[oi] <= b + 1e-12 {
-            out_phi[oi] = y.phi;
+            out_phi[oi] = y.q;
             if let Some(r) = out_w.as_deref_mut() {
                 r[oi] = y.w;
             }
             if let Some(tt) = out_t.as_deref_mut() {
-                tt[oi] = body.belt_tension(out_times[oi].max(t_start), &y.phi, &y.w);
+                tt[oi] = body.belt_tension(out_times[oi].max(t_start), &y.q, &y.w);
             }
             oi += 1;
         }
@@ -516,13 +452,13 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
     // Output times beyond the last knot (none in practice) keep the last state; after giving
     // up, NaN.
     while oi < out_times.len() {
-        out_phi[oi] = if finished { w.y.phi } else { SVector::repeat(f64::NAN) };
+        out_phi[oi] = if finished { w.y.q } else { SVector::repeat(f64::NAN) };
         if finished {
             if let Some(r) = out_w.as_deref_mut() {
                 r[oi] = w.y.w;
             }
             if let Some(tt) = out_t.as_deref_mut() {
-                tt[oi] = body.belt_tension(w.t, &w.y.phi, &w.y.w);
+                tt[oi] = body.belt_tension(w.t, &w.y.q, &w.y.w);
             }
         }
         oi += 1;
@@ -531,70 +467,20 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
 
 #[inline]
 fn push_rec<const N: usize>(h: &mut History<N>, t: f64, hh: f64, y: &Y<N>, k: &[Y<N>; 4]) {
-    h.recs.push(Rec { t, h: hh, phi: y.phi, w: y.w, kp: [k[0].phi, k[1].phi, k[2].phi, k[3].phi], kw: [k[0].w, k[1].w, k[2].w, k[3].w] });
+    h.recs.push(Rec::of(t, hh, y, k));
 }
 
 /// One RK4 step of length `hh` from `ta`; the last stage is evaluated at `tb_eval`.
 #[inline]
 fn step<const N: usize>(rhs: &mut Rhs<'_, N>, ah: &impl Fn(f64) -> f64, y: &Y<N>, ta: f64, hh: f64, tb_eval: f64, modes: u64) -> (Y<N>, [Y<N>; 4]) {
-    let tm = ta + 0.5 * hh;
-    let k1 = rhs.eval(ta, ah(ta), y, modes);
-    let k2 = rhs.eval(tm, ah(tm), &y.axpy(&k1, 0.5 * hh), modes);
-    let k3 = rhs.eval(tm, ah(tm), &y.axpy(&k2, 0.5 * hh), modes);
-    let k4 = rhs.eval(tb_eval, ah(tb_eval), &y.axpy(&k3, hh), modes);
-    let k = [k1, k2, k3, k4];
-    (y.rk4(&k, hh), k)
+    rk4::step(|t, y| rhs.eval(t, ah(t), y, modes), y, ta, hh, tb_eval)
 }
 
 /// The fraction of the step at which element `i`'s switching function leaves its mode's side
 /// (`on`: positive), on the step's continuous extension; returned on the new side.
 fn locate<const N: usize>(body: &Body<N>, i: usize, on: bool, ta: f64, hh: f64, y: &Y<N>, k: &[Y<N>; 4]) -> f64 {
-    let rec = Rec { t: ta, h: hh, phi: y.phi, w: y.w, kp: [k[0].phi, k[1].phi, k[2].phi, k[3].phi], kw: [k[0].w, k[1].w, k[2].w, k[3].w] };
-    // g > 0 on the old side, <= 0 on the new one.
     let mut cache = TrigCache::<N>::new();
-    let mut g = |th: f64| {
-        let (p, w) = rec.at(th);
-        let s = body.switching(i, ta + th * hh, &cache.get(&p), &w);
-        if on {
-            s
-        } else {
-            -s
-        }
-    };
-    let (mut lo, mut hi) = (0.0f64, 1.0f64);
-    let (mut glo, mut ghi) = (g(lo), g(hi));
-    if glo <= 0.0 {
-        // Already on the new side at the start (a switch exactly at a step end): switch there.
-        return 0.0;
-    }
-    let mut side = 0i32;
-    for _ in 0..100 {
-        if (hi - lo) * hh <= LOCATE_TOL_S {
-            break;
-        }
-        // Illinois false position.
-        let mut x = (lo * ghi - hi * glo) / (ghi - glo);
-        if !(x > lo && x < hi) {
-            x = 0.5 * (lo + hi);
-        }
-        let gx = g(x);
-        if gx > 0.0 {
-            lo = x;
-            glo = gx;
-            if side == 1 {
-                ghi *= 0.5;
-            }
-            side = 1;
-        } else {
-            hi = x;
-            ghi = gx;
-            if side == -1 {
-                glo *= 0.5;
-            }
-            side = -1;
-        }
-    }
-    hi
+    rk4::locate(on, ta, hh, y, k, |t, p, w| body.switching(i, t, &cache.get(p), w))
 }
 
 #[cfg(test)]

@@ -25,6 +25,7 @@ pub use closed_form::transition;
 
 pub mod combined;
 pub mod ext;
+pub mod rk4;
 
 /// Integration settings.
 #[derive(Debug, Clone, Copy, PartialEq)]

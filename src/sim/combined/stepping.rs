@@ -9,7 +9,7 @@
 //! after perception is a batch fast path and never taken here; the perfect-model shortcut (the
 //! same ODE) is, when asked for.
 
-use super::{knots, walk, Rec, Rhs, Y};
+use super::{knots, walk, walk_at_start, Rec, Rhs, Y};
 use crate::control::combined::Controller25;
 use crate::model::body::TrigCache;
 use crate::model::combined::Body25;
@@ -45,7 +45,7 @@ impl<const Q: usize> Stepper25<Q> {
     pub fn new(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads, perfect: bool) -> Self {
         Stepper25 {
             cp: Checkpoint25 {
-                walk: Walk::at_start(body, ctl, loads),
+                walk: walk_at_start(body, ctl, loads),
                 n_recs: 0,
                 trig: TrigCache::new(),
                 trig_sensed: TrigCache::new(),

@@ -57,7 +57,7 @@ impl<const N: usize> ExtStepper<N> {
 
     /// Angles and rates at the time reached.
     pub fn state(&self) -> (SVector<f64, N>, SVector<f64, N>) {
-        (self.cp.walk.y.phi, self.cp.walk.y.w)
+        (self.cp.walk.y.q, self.cp.walk.y.w)
     }
 
     /// The integrator where it is.

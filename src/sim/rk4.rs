@@ -1,0 +1,157 @@
+//! The numerics both extension integrators share (the planar one, [`crate::sim::ext`], and the
+//! 2.5D one, [`crate::sim::combined`]): the integrated state `(q, q', lag states)`, one classical
+//! RK4 step over a right-hand side given as a closure, the step's third-order continuous
+//! extension (the delay records) and the location of a switching function's sign change on it.
+//! The walks over the knots, which differ in their inputs (one acceleration or two, one
+//! perception time or two), stay with their integrators.
+
+use nalgebra::SVector;
+
+/// Switch times are located to this bracket width, s (an error of the impulse of a damped
+/// contact's force jump of at most `c delta' * 1e-10` N s).
+pub const LOCATE_TOL_S: f64 = 1e-10;
+
+/// The integrated state: coordinates, rates and up to two lag states per joint torque.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Y<const N: usize> {
+    pub q: SVector<f64, N>,
+    pub w: SVector<f64, N>,
+    pub x1: SVector<f64, N>,
+    pub x2: SVector<f64, N>,
+}
+
+impl<const N: usize> Y<N> {
+    #[inline]
+    pub fn axpy(&self, k: &Y<N>, h: f64) -> Y<N> {
+        Y { q: self.q + k.q * h, w: self.w + k.w * h, x1: self.x1 + k.x1 * h, x2: self.x2 + k.x2 * h }
+    }
+
+    #[inline]
+    pub fn rk4(&self, k: &[Y<N>; 4], h: f64) -> Y<N> {
+        let c = h / 6.0;
+        let f = |a: &SVector<f64, N>, b: &SVector<f64, N>, cc: &SVector<f64, N>, d: &SVector<f64, N>| (a + (b + cc) * 2.0 + d) * c;
+        Y {
+            q: self.q + f(&k[0].q, &k[1].q, &k[2].q, &k[3].q),
+            w: self.w + f(&k[0].w, &k[1].w, &k[2].w, &k[3].w),
+            x1: self.x1 + f(&k[0].x1, &k[1].x1, &k[2].x1, &k[3].x1),
+            x2: self.x2 + f(&k[0].x2, &k[1].x2, &k[2].x2, &k[3].x2),
+        }
+    }
+
+    /// Whether every component is exactly zero (a right-hand side at exact rest).
+    #[inline]
+    pub fn is_zero(&self) -> bool {
+        self.q.iter().chain(self.w.iter()).chain(self.x1.iter()).chain(self.x2.iter()).all(|&v| v == 0.0)
+    }
+}
+
+/// Weights of RK4's third-order continuous extension at `theta` in [0, 1].
+#[inline]
+pub(crate) fn dense_weights(th: f64) -> [f64; 4] {
+    let t2 = th * th;
+    let t3 = t2 * th;
+    let mid = t2 - 2.0 * t3 / 3.0;
+    [th - 1.5 * t2 + 2.0 * t3 / 3.0, mid, mid, -0.5 * t2 + 2.0 * t3 / 3.0]
+}
+
+/// One step, enough to rebuild `(q, q')` anywhere inside it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Rec<const N: usize> {
+    pub t: f64,
+    pub h: f64,
+    pub q: SVector<f64, N>,
+    pub w: SVector<f64, N>,
+    pub kq: [SVector<f64, N>; 4],
+    pub kw: [SVector<f64, N>; 4],
+}
+
+impl<const N: usize> Rec<N> {
+    /// The step of length `h` from `(t, y)` with stages `k`.
+    #[inline]
+    pub fn of(t: f64, h: f64, y: &Y<N>, k: &[Y<N>; 4]) -> Self {
+        Rec { t, h, q: y.q, w: y.w, kq: [k[0].q, k[1].q, k[2].q, k[3].q], kw: [k[0].w, k[1].w, k[2].w, k[3].w] }
+    }
+
+    /// `(q, q')` at the fraction `th` of the step.
+    #[inline]
+    pub fn at(&self, th: f64) -> (SVector<f64, N>, SVector<f64, N>) {
+        let b = dense_weights(th);
+        let mut p = self.q;
+        let mut w = self.w;
+        for ((kq, kw), bi) in self.kq.iter().zip(&self.kw).zip(b) {
+            p += kq * (self.h * bi);
+            w += kw * (self.h * bi);
+        }
+        (p, w)
+    }
+}
+
+/// One RK4 step of length `hh` from `(ta, y)` of `y' = f(t, y)`; the last stage is evaluated at
+/// `tb_eval` (the step's end, or just before it where the right-hand side jumps there).
+#[inline]
+pub(crate) fn step<const N: usize>(mut f: impl FnMut(f64, &Y<N>) -> Y<N>, y: &Y<N>, ta: f64, hh: f64, tb_eval: f64) -> (Y<N>, [Y<N>; 4]) {
+    let tm = ta + 0.5 * hh;
+    let k1 = f(ta, y);
+    let k2 = f(tm, &y.axpy(&k1, 0.5 * hh));
+    let k3 = f(tm, &y.axpy(&k2, 0.5 * hh));
+    let k4 = f(tb_eval, &y.axpy(&k3, hh));
+    let k = [k1, k2, k3, k4];
+    (y.rk4(&k, hh), k)
+}
+
+/// The fraction of the step `(ta, hh, y, k)` at which a switching function `s(t, q, q')` leaves
+/// its mode's side (`on`: positive), on the step's continuous extension (Illinois false position
+/// to [`LOCATE_TOL_S`]); returned on the new side.
+pub(crate) fn locate<const N: usize>(
+    on: bool,
+    ta: f64,
+    hh: f64,
+    y: &Y<N>,
+    k: &[Y<N>; 4],
+    mut s: impl FnMut(f64, &SVector<f64, N>, &SVector<f64, N>) -> f64,
+) -> f64 {
+    let rec = Rec::of(ta, hh, y, k);
+    // g > 0 on the old side, <= 0 on the new one.
+    let mut g = |th: f64| {
+        let (p, w) = rec.at(th);
+        let v = s(ta + th * hh, &p, &w);
+        if on {
+            v
+        } else {
+            -v
+        }
+    };
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    let (mut glo, mut ghi) = (g(lo), g(hi));
+    if glo <= 0.0 {
+        // Already on the new side at the start (a switch exactly at a step end): switch there.
+        return 0.0;
+    }
+    let mut side = 0i32;
+    for _ in 0..100 {
+        if (hi - lo) * hh <= LOCATE_TOL_S {
+            break;
+        }
+        let mut x = (lo * ghi - hi * glo) / (ghi - glo);
+        if !(x > lo && x < hi) {
+            x = 0.5 * (lo + hi);
+        }
+        let gx = g(x);
+        if gx > 0.0 {
+            lo = x;
+            glo = gx;
+            if side == 1 {
+                ghi *= 0.5;
+            }
+            side = 1;
+        } else {
+            hi = x;
+            ghi = gx;
+            if side == -1 {
+                glo *= 0.5;
+            }
+            side = -1;
+        }
+    }
+    hi
+}
