@@ -553,7 +553,7 @@ impl<const Q: usize> Body25<Q> {
 
     /// Position of a body point and the columns `dP/dq` of the rows that move it: `theta_j` in
     /// `cols[j]` and `psi_j` in `cols[n + j]` for `j <= seg` (the others zero).
-    #[inline]
+    #[inline(always)]
     fn point_columns(&self, pt: &Point25, tr: &Trig25<Q>, ax: &[Axes; Q]) -> ([f64; 3], [[f64; 3]; Q]) {
         let n = Q / 2;
         let mut p = [0.0; 3];

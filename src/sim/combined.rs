@@ -405,7 +405,8 @@ fn step<const Q: usize>(rhs: &mut Rhs<'_, Q>, a: &impl Fn(f64) -> [f64; 2], y: &
 /// The fraction of the step at which element `i`'s switching function leaves its mode's side
 /// (`on`: positive), on the step's continuous extension; returned on the new side.
 fn locate<const Q: usize>(body: &Body25<Q>, i: usize, on: bool, ta: f64, hh: f64, y: &Y<Q>, k: &[Y<Q>; 4]) -> f64 {
-    rk4::locate(on, ta, hh, y, k, |t, p, w| body.switching(i, t, &Trig25::of(p), w))
+    let mut cache = TrigCache::<Q>::new();
+    rk4::locate(on, ta, hh, y, k, |t, p, w| body.switching(i, t, &trig_of(&mut cache, p), w))
 }
 
 /// A combined model file turned into its plant and controller of `Q = 2n` coordinates, ready
