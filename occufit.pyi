@@ -56,7 +56,7 @@ class Fit:
     cost: float
     onset_s: float
     window_s: float
-    reaction_time_s: float
+    reaction_time_s: Union[float, dict[str, float]]
     parameters: dict[str, float]
     intervals: dict[str, Tuple[float, float]]
     identifiability: dict[str, dict[str, Any]]
@@ -92,7 +92,7 @@ def fit(dataset_or_path: Union[Dataset, Path], model: Model = None, trials: Unio
         threads: Optional[int] = None, progress: Progress = None, *, out: Optional[Path] = None, force: bool = False,
         window_s: Optional[float] = None, particles: Optional[int] = None, iterations: Optional[int] = None,
         polish_starts: Optional[int] = None, polish_iterations: Optional[int] = None, scale_by_subject: bool = False,
-        warm_from: Optional[Path] = None) -> FitResults: ...
+        warm_from: Optional[Path] = None, planes_apart: bool = False) -> FitResults: ...
 def compare(dataset_or_path: Union[Dataset, Path], models: Optional[Sequence[Path]] = None, seed: int = 0, threads: Optional[int] = None,
             progress: Progress = None, *, out: Optional[Path] = None, force: bool = False, window_s: Optional[float] = None,
             particles: Optional[int] = None, iterations: Optional[int] = None, polish_starts: Optional[int] = None,

@@ -3,8 +3,11 @@
 
 use super::flags::{RunFlags, SearchFlags};
 use crate::error::Result;
-use crate::fit::{fit_dataset, RunOptions};
+use crate::fit::combined::CombinedFit;
+use crate::fit::{fit_dataset, RunOptions, TrialFit};
+use crate::modelfile::AnyModel;
 use crate::modelfile::ModelFile;
+use crate::observe::Observer;
 use std::path::PathBuf;
 
 /// Arguments of `occufit fit`.
@@ -44,9 +47,34 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let ds = crate::data::load_dataset(&args.dataset)?;
     let user = args.model.as_deref().map(crate::modelfile::AnyModel::load).transpose()?;
+    let start = std::time::Instant::now();
+    let (fits, out_dir) = fit_any(&ds, &args, user, &super::progress::Stderr::new(args.run.quiet))?;
+    match &fits {
+        Fits::Planar(f) => print_summary(&f.iter().map(|f| (&f.record, f.reused)).collect::<Vec<_>>(), start, &out_dir),
+        Fits::Combined(f) => print_summary(&f.iter().map(|f| (&f.record, f.reused)).collect::<Vec<_>>(), start, &out_dir),
+    }
+    Ok(())
+}
+
+/// What a fit run made: planar fits (one per trial and plane) or 2.5D fits (one per trial).
+pub enum Fits {
+    /// `occufit fit` of a single-plane dataset, or of a combined one with `--planes-apart` or a
+    /// planar template.
+    Planar(Vec<TrialFit>),
+    /// The 2.5D fit of a combined dataset.
+    Combined(Vec<CombinedFit>),
+}
+
+/// The fits `occufit fit` makes of `ds` with these arguments and the template `user` (read from
+/// `args.model`): a combined dataset is fitted with the 2.5D model (the default one, or a
+/// combined template) unless `--planes-apart` or a planar template asks for planar fits. Returns
+/// them with the output folder. The Python module's `fit` calls this too.
+///
+/// Errors: a combined template with a single-plane dataset, invalid settings, the fits' errors.
+pub fn fit_any(ds: &crate::data::Dataset, args: &Args, user: Option<AnyModel>, obs: &dyn Observer) -> Result<(Fits, PathBuf)> {
     let combined = match &user {
-        Some(crate::modelfile::AnyModel::Combined(c)) => Some(c.clone()),
-        Some(crate::modelfile::AnyModel::Planar(_)) => None,
+        Some(AnyModel::Combined(c)) => Some(c.clone()),
+        Some(AnyModel::Planar(_)) => None,
         None => (ds.maneuver == crate::data::Maneuver::Combined && !args.planes_apart).then(crate::modelfile::CombinedFile::default_model),
     };
     if let Some(template) = combined {
@@ -58,23 +86,17 @@ pub fn run(args: Args) -> Result<()> {
                 ds.maneuver.as_str()
             )));
         }
-        let opts = run_options_with(&args, None)?;
-        let start = std::time::Instant::now();
-        let fits = crate::fit::combined::fit_dataset(&ds, &opts, &template, &super::progress::Stderr::new(args.run.quiet))?;
-        let records: Vec<_> = fits.iter().map(|f| (&f.record, f.reused)).collect();
-        print_summary(&records, start, &opts.out_dir);
-        return Ok(());
+        let opts = run_options_with(args, None)?;
+        let fits = crate::fit::combined::fit_dataset(ds, &opts, &template, obs)?;
+        return Ok((Fits::Combined(fits), opts.out_dir));
     }
     let template = match user {
-        Some(crate::modelfile::AnyModel::Planar(m)) => Some(m),
+        Some(AnyModel::Planar(m)) => Some(m),
         _ => None,
     };
-    let opts = run_options_with(&args, template)?;
-    let start = std::time::Instant::now();
-    let fits = fit_dataset(&ds, &opts, &super::progress::Stderr::new(args.run.quiet))?;
-    let records: Vec<_> = fits.iter().map(|f| (&f.record, f.reused)).collect();
-    print_summary(&records, start, &opts.out_dir);
-    Ok(())
+    let opts = run_options_with(args, template)?;
+    let fits = fit_dataset(ds, &opts, obs)?;
+    Ok((Fits::Planar(fits), opts.out_dir))
 }
 
 /// The one summary line of a fit run on standard error.

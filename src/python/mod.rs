@@ -16,7 +16,7 @@ mod run;
 
 use crate::cli;
 use crate::error::Error;
-use crate::modelfile::ModelFile;
+use crate::modelfile::{AnyModel, CombinedFile, ModelFile};
 use crate::signal::{Plane, Pulse};
 use numpy::PyArray1;
 use pyo3::exceptions::{PyException, PyKeyboardInterrupt, PyUserWarning, PyValueError};
@@ -126,19 +126,19 @@ const MODEL_DICT: &str = "<model dict>";
 
 /// A model argument: None (the built-in sagittal model), a dict, a `Fit` (its fitted model),
 /// or a path. Returns the model and, for a dict or path, the name messages give it.
-fn model_arg(py: Python<'_>, arg: Option<&Bound<'_, PyAny>>) -> PyResult<(ModelFile, Option<PathBuf>)> {
-    let Some(a) = arg.filter(|a| !a.is_none()) else { return Ok((cli::simulate::load_model(None).map_err(|e| to_py(py, e))?, None)) };
+fn model_arg(py: Python<'_>, arg: Option<&Bound<'_, PyAny>>) -> PyResult<(AnyModel, Option<PathBuf>)> {
+    let Some(a) = arg.filter(|a| !a.is_none()) else { return Ok((AnyModel::Planar(cli::simulate::load_model(None).map_err(|e| to_py(py, e))?), None)) };
     if let Ok(f) = a.cast::<fits::Fit>() {
-        return Ok((f.get().inner.model.clone(), None));
+        return Ok((f.get().inner.model(), None));
     }
     if a.is_instance_of::<PyDict>() {
         let text: String = py.import("json")?.call_method1("dumps", (a,))?.extract()?;
-        let m = ModelFile::from_json_str(&text, Path::new(MODEL_DICT)).map_err(|e| to_py(py, e))?;
+        let m = AnyModel::from_json_str(&text, Path::new(MODEL_DICT)).map_err(|e| to_py(py, e))?;
         return Ok((m, Some(PathBuf::from(MODEL_DICT))));
     }
     let p: PathBuf =
         a.extract().map_err(|_| pyo3::exceptions::PyTypeError::new_err("model: expected None, a dict, an occufit.Fit or a path to a model file"))?;
-    let m = py.detach(|| ModelFile::load(&p)).map_err(|e| to_py(py, e))?;
+    let m = py.detach(|| AnyModel::load(&p)).map_err(|e| to_py(py, e))?;
     Ok((m, Some(p)))
 }
 
@@ -171,13 +171,14 @@ fn csv_columns<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyDict>>
 /// Simulate a model under a vehicle acceleration pulse, as `occufit simulate` does.
 ///
 /// model: None (the built-in sagittal model), a model dict (as `default_model()` or a fit
-/// file), an `occufit.Fit`, or a path to a model file. time_s: the pulse's sample times, s,
-/// strictly increasing; accel_x_mps2 / accel_y_mps2: the vehicle acceleration, m/s^2 (ISO 8855:
-/// braking negative, left positive), the one of the model's plane is needed.
+/// file), an `occufit.Fit`, or a path to a model file; planar or combined (2.5D). time_s: the
+/// pulse's sample times, s, strictly increasing; accel_x_mps2 / accel_y_mps2: the vehicle
+/// acceleration, m/s^2 (ISO 8855: braking negative, left positive), the one of a planar model's
+/// plane is needed, both for a combined model.
 ///
 /// Returns a dict of numpy arrays with the CLI's columns: `time_s` and each segment's relative
-/// angle in deg (`torso_pitch_deg`, `head_pitch_deg`; `_roll_deg` laterally; `belt_force_kN`
-/// with a belt), at the pulse's sample times. The values are those `occufit simulate` writes
+/// angle in deg (`torso_pitch_deg`, `head_pitch_deg`; `_roll_deg` laterally; both per segment
+/// for a combined model; `belt_force_kN` with a belt), at the pulse's sample times. The values are those `occufit simulate` writes
 /// (6 decimals), bit for bit; `full_precision=True` gives the solver's doubles instead.
 /// Raises DataError (bad model) or OccufitError.
 #[pyfunction]
@@ -192,21 +193,35 @@ fn simulate<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let (model, _) = model_arg(py, model)?;
     let t = floats(time_s, "time_s")?;
-    // As `data::read_pulse` reads a pulse CSV's `_mps2` column: a_h = a_x, or -a_y (lateral).
-    let (name, given, sign) = match model.plane {
-        Plane::Sagittal => ("accel_x_mps2", accel_x_mps2, 1.0),
-        Plane::Lateral => ("accel_y_mps2", accel_y_mps2, -1.0),
+    let accel = |given: Option<&Bound<'py, PyAny>>, name: &str, why: &str| -> PyResult<Vec<f64>> {
+        match given.filter(|a| !a.is_none()) {
+            Some(a) => floats(a, name),
+            None => Err(OccufitError::new_err(format!("{name} is needed: the model is {why} (the pulse CSV's `{name}` column)"))),
+        }
     };
-    let Some(a) = given.filter(|a| !a.is_none()) else {
-        return Err(OccufitError::new_err(format!("{name} is needed: the model is a {} model (the pulse CSV's `{name}` column)", model.plane.as_str())));
-    };
-    let a_h: Vec<f64> = floats(a, name)?.into_iter().map(|a| sign * 1.0 * a).collect();
-    let trace = py
-        .detach(|| {
-            let pulse = Pulse::new(t, a_h)?;
-            crate::sim::simulate(&model, &pulse, &pulse.time_s, &crate::sim::SimOptions::default())
-        })
-        .map_err(|e| to_py(py, e))?;
+    let trace = match model {
+        AnyModel::Planar(model) => {
+            // As `data::read_pulse` reads a pulse CSV's `_mps2` column: a_h = a_x, or -a_y (lateral).
+            let (name, given, sign) = match model.plane {
+                Plane::Sagittal => ("accel_x_mps2", accel_x_mps2, 1.0),
+                Plane::Lateral => ("accel_y_mps2", accel_y_mps2, -1.0),
+            };
+            let a_h: Vec<f64> = accel(given, name, &format!("a {} model", model.plane.as_str()))?.into_iter().map(|a| sign * 1.0 * a).collect();
+            py.detach(|| {
+                let pulse = Pulse::new(t, a_h)?;
+                crate::sim::simulate(&model, &pulse, &pulse.time_s, &crate::sim::SimOptions::default())
+            })
+        }
+        AnyModel::Combined(model) => {
+            let why = "a combined (2.5D) model, driven by both accelerations";
+            let (ax, ay) = (accel(accel_x_mps2, "accel_x_mps2", why)?, accel(accel_y_mps2, "accel_y_mps2", why)?);
+            py.detach(|| {
+                let loads = crate::signal::Loads::new(t, ax, ay)?;
+                crate::sim::combined::simulate(&model, &loads, &loads.x.time_s, &crate::sim::SimOptions::default())
+            })
+        }
+    }
+    .map_err(|e| to_py(py, e))?;
     if !full_precision {
         return csv_columns(py, &trace.to_csv());
     }
@@ -284,6 +299,11 @@ fn trials_arg(arg: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<String>>> {
 /// to `out` (default: fits/<dataset folder name>/, as the CLI) and then summary.csv; up-to-date
 /// fit files are reused unless force=True.
 ///
+/// A combined (braking and steering) dataset is fitted as the CLI fits it: each trial as one
+/// problem with the 2.5D model (the default combined model, or a combined template), one `Fit`
+/// per trial with plane `combined`; planes_apart=True (or a planar template) fits the two planes
+/// apart with planar models instead, one `Fit` per trial and plane.
+///
 /// dataset_or_path: an occufit.Dataset or a folder. model: a template (dict, path or Fit; see
 /// simulate). trials: ids to fit (list or comma-separated). seed: the search's seed. threads:
 /// worker threads (default all cores). progress: None shows the CLI's progress on stderr (a bar
@@ -295,7 +315,7 @@ fn trials_arg(arg: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<String>>> {
 /// warnings are OccufitWarning. Raises DataError / OccufitError with the CLI's messages.
 #[pyfunction]
 #[pyo3(signature = (dataset_or_path, model=None, trials=None, seed=0, threads=None, progress=None, *, out=None, force=false, window_s=None,
-    particles=None, iterations=None, polish_starts=None, polish_iterations=None, scale_by_subject=false, warm_from=None))]
+    particles=None, iterations=None, polish_starts=None, polish_iterations=None, scale_by_subject=false, warm_from=None, planes_apart=false))]
 #[allow(clippy::too_many_arguments)]
 fn fit(
     py: Python<'_>,
@@ -314,6 +334,7 @@ fn fit(
     polish_iterations: Option<u64>,
     scale_by_subject: bool,
     warm_from: Option<&Bound<'_, PyAny>>,
+    planes_apart: bool,
 ) -> PyResult<fits::FitResults> {
     let progress = Progress::from_arg(progress)?;
     let ds = dataset_arg(py, dataset_or_path)?;
@@ -327,14 +348,16 @@ fn fit(
         out: path_opt(out)?,
         trials: trials_arg(trials)?,
         warm_from: path_opt(warm_from)?,
-        planes_apart: true,
+        planes_apart,
         search: search_flags(seed, window_s, particles, iterations, (polish_starts, polish_iterations), scale_by_subject),
         run: run_flags(threads, force),
     };
-    let opts = cli::fit::run_options_with(&args, template.map(|t| t.0)).map_err(|e| to_py(py, e))?;
-    let out_dir = opts.out_dir.clone();
     let work_ds = ds.clone();
-    let fits = run::run(py, &progress, move |obs| crate::fit::fit_dataset(&work_ds, &opts, obs))?;
+    let (fits, out_dir) = run::run(py, &progress, move |obs| cli::fit::fit_any(&work_ds, &args, template.map(|t| t.0), obs))?;
+    let fits = match fits {
+        cli::fit::Fits::Planar(f) => f.into_iter().map(fits::AnyFit::Planar).collect(),
+        cli::fit::Fits::Combined(f) => f.into_iter().map(fits::AnyFit::Combined).collect(),
+    };
     fits::FitResults::new(py, fits, ds, &out_dir)
 }
 
@@ -518,7 +541,6 @@ fn rate<'py>(py: Python<'py>, reference: &Bound<'py, PyAny>, comparison: &Bound<
 fn fmu(py: Python<'_>, model: Option<&Bound<'_, PyAny>>, kind: &str, path: PathBuf, library: Option<PathBuf>) -> PyResult<String> {
     let (model, _) = model_arg(py, model)?;
     let kind: crate::fmu::Kind = choice(kind, "kind")?;
-    let model = crate::modelfile::AnyModel::Planar(model);
     py.detach(|| match &library {
         Some(lib) => crate::fmu::build_fmu(&model, kind, lib).and_then(|b| crate::io::write_atomic(&path, &b)),
         None => crate::fmu::write_fmu(&model, kind, &path),
@@ -527,14 +549,20 @@ fn fmu(py: Python<'_>, model: Option<&Bound<'_, PyAny>>, kind: &str, path: PathB
     Ok(path.display().to_string())
 }
 
-/// The built-in model file as a dict (`occufit model --default`; example=True: with every
-/// extension block, `occufit model --example`), to change and hand to simulate or fit.
+/// The built-in model file as a dict (`occufit model --default --plane P`; example=True: with
+/// every extension block, `occufit model --example`), to change and hand to simulate or fit.
+/// plane: sagittal, lateral or combined (the 2.5D model of both planes).
 #[pyfunction]
 #[pyo3(signature = (plane="sagittal", example=false))]
 fn default_model<'py>(py: Python<'py>, plane: &str, example: bool) -> PyResult<Bound<'py, PyAny>> {
-    let plane = plane_arg(plane)?;
-    let m = if example { crate::modelfile::blocks::example_model(plane) } else { ModelFile::default_for(plane) };
-    json_value(py, &serde_json::to_value(&m).map_err(|e| OccufitError::new_err(e.to_string()))?)
+    let v = if plane == "combined" {
+        let m = if example { CombinedFile::example_model() } else { CombinedFile::default_model() };
+        serde_json::to_value(m)
+    } else {
+        let plane = plane_arg(plane).map_err(|_| PyValueError::new_err(format!("plane `{plane}`; expected sagittal, lateral or combined")))?;
+        serde_json::to_value(if example { crate::modelfile::blocks::example_model(plane) } else { ModelFile::default_for(plane) })
+    };
+    json_value(py, &v.map_err(|e| OccufitError::new_err(e.to_string()))?)
 }
 
 /// The module `occufit`.

@@ -1,5 +1,5 @@
-//! The numerics both extension integrators share (the planar one, [`crate::sim::ext`], and the
-//! 2.5D one, [`crate::sim::combined`]): the integrated state `(q, q', lag states)`, one classical
+//! The numerics both extension integrators share (the planar one, `sim::ext`, and the
+//! 2.5D one, `sim::combined`): the integrated state `(q, q', lag states)`, one classical
 //! RK4 step over a right-hand side given as a closure, the step's third-order continuous
 //! extension (the delay records) and the location of a switching function's sign change on it.
 //! The walks over the knots, which differ in their inputs (one acceleration or two, one

@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 BIN = os.environ.get("OCCUFIT_BIN", str(ROOT / "target/release/occufit"))
 DS = ROOT / "volunteer_data/seriesA-braking12-mismatched"
 LANE = ROOT / "volunteer_data/seriesB-lanechange50-mismatched"
+COMBINED = ROOT / "volunteer_data/seriesB-combined50-mismatched"
 # A quick search: the numbers still come from the full pipeline (swarm, polish, identifiability).
 QUICK = ["--particles", "8", "--iterations", "3"]
 
@@ -82,6 +83,56 @@ def test_simulate_equals_cli(tmp_path, plane):
     for name in want:
         assert np.max(np.abs(full[name] - want[name])) <= 5e-7
     assert not np.array_equal(full[list(want)[1]], want[list(want)[1]])
+
+
+def test_simulate_combined_equals_cli(tmp_path):
+    # The 2.5D model with every block, driven by both accelerations.
+    model = occufit.default_model("combined", example=True)
+    model["controller"]["gains"]["lateral"][0]["kp_high"] *= 1.21
+    model["controller"]["reaction_time_s"] = 0.087
+    t = np.round(np.arange(-0.2, 1.5, 0.005), 6)
+    ax = np.where(t < 0, 0.0, -5.9 * np.minimum(t / 0.3, 1.0)) + 0.05 * np.sin(17 * t)
+    ay = np.where(t < 0, 0.0, 8.3 * np.minimum(t / 0.25, 1.0))
+    mp = tmp_path / "model.json"
+    mp.write_text(json.dumps(model))
+    got = occufit.simulate(model, t, accel_x_mps2=ax, accel_y_mps2=ay)
+    want = read_csv(cli("simulate", "--model", mp, "--pulse", pulse(tmp_path, t, ax=ax, ay=ay)).stdout)
+    assert list(got) == list(want) == ["time_s", "torso_pitch_deg", "torso_roll_deg", "head_pitch_deg", "head_roll_deg", "belt_force_kN"]
+    for name in want:
+        assert np.array_equal(got[name], want[name]), name
+    assert np.max(np.abs(got["torso_roll_deg"])) > 1.0 and np.max(np.abs(got["torso_pitch_deg"])) > 1.0
+    with pytest.raises(occufit.OccufitError, match="accel_y_mps2 is needed: the model is a combined"):
+        occufit.simulate(model, t, accel_x_mps2=ax)
+    with pytest.raises(ValueError, match="expected sagittal, lateral or combined"):
+        occufit.default_model("frontal")
+
+
+def test_fit_combined_equals_cli(tmp_path):
+    # A combined dataset: each trial one 2.5D problem (as `occufit fit`), or the planes apart.
+    trials = ["V01", "V02"]
+    cli("fit", COMBINED, "--out", tmp_path / "cli", "--trials", ",".join(trials), "--seed", "5", "-q", *QUICK)
+    res = occufit.fit(COMBINED, trials=trials, seed=5, out=tmp_path / "py", particles=8, iterations=3, progress=False)
+    assert res.keys() == trials and [f.plane for f in res] == ["combined", "combined"]
+    for tid in trials:
+        want = (tmp_path / "cli" / f"{tid}.json").read_text()
+        f = res[tid]
+        assert without_wall_time(f.to_json()) == without_wall_time(want)
+        rec = json.loads(want)["fit"]
+        assert f.cost == rec["cost"] and f.parameters == {p["name"]: p["value"] for p in rec["parameters"]}
+        assert len(f.parameters) == 17 and isinstance(f.reaction_time_s, float)
+        assert f.correlation.shape == (17, 17)
+        assert sorted(f.ratings) == ["head_pitch_deg", "head_roll_deg", "torso_pitch_deg", "torso_roll_deg"]
+        assert all(0.0 < r["overall"] <= 1.0 for r in f.ratings.values())
+        # The fitted 2.5D model simulates as the CLI simulates its file.
+        assert f.model["plane"] == "combined"
+    summary = (tmp_path / "cli" / "summary.csv").read_text().splitlines()
+    assert [l.rsplit(",", 2)[0] for l in res.summary_csv().splitlines()] == [l.rsplit(",", 2)[0] for l in summary]
+    apart = occufit.fit(COMBINED, trials=trials[:1], seed=5, out=tmp_path / "apart", particles=8, iterations=3, progress=False,
+                        planes_apart=True)
+    cli("fit", COMBINED, "--planes-apart", "--out", tmp_path / "cli-apart", "--trials", trials[0], "--seed", "5", "-q", *QUICK)
+    assert apart.keys() == ["V01.sagittal", "V01.lateral"]
+    for f in apart:
+        assert without_wall_time(f.to_json()) == without_wall_time((tmp_path / "cli-apart" / f"V01.{f.plane}.json").read_text())
 
 
 def test_fit_equals_cli_and_threads(tmp_path):
@@ -228,3 +279,10 @@ def test_fmu_equals_cli(tmp_path):
         assert a.read(n) == b.read(n), n
     with pytest.raises(ValueError, match="expected one of controller, occupant"):
         occufit.fmu(model, "plant", tmp_path / "x.fmu")
+    # A combined model's FMU, as the CLI packs it.
+    comb = occufit.default_model("combined")
+    (tmp_path / "c.json").write_text(json.dumps(comb))
+    cli("fmu", "--model", tmp_path / "c.json", "--kind", "controller", "--out", tmp_path / "cli-c.fmu")
+    occufit.fmu(comb, "controller", tmp_path / "py-c.fmu")
+    a, b = zipfile.ZipFile(tmp_path / "cli-c.fmu"), zipfile.ZipFile(tmp_path / "py-c.fmu")
+    assert a.namelist() == b.namelist() and all(a.read(n) == b.read(n) for n in a.namelist())
