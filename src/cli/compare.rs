@@ -2,6 +2,7 @@
 //! the data choose the body: forward selection over the mechanisms (`compare`).
 
 use super::flags::{RunFlags, SearchFlags};
+use crate::compare::combined::CombinedComparison;
 use crate::compare::{run_compare, Candidates, CompareFile, CompareOptions, Outcome};
 use crate::error::Result;
 use std::path::PathBuf;
@@ -72,6 +73,37 @@ pub fn table_text(f: &CompareFile) -> String {
     s
 }
 
+/// The comparison of a combined series (`compare::combined::run`: planes-apart, the 2.5D
+/// kernels and the forward selection over the 2.5D mechanisms) with the options of these
+/// arguments, every structure searched within the planar selection's wide bounds. The Python
+/// module's `compare` calls this too.
+///
+/// Errors: `--models` (a combined series is compared over its own structures), invalid
+/// settings, failures of the fits, and I/O errors.
+pub fn run_combined(ds: &crate::data::Dataset, args: &Args, opts: &CompareOptions, obs: &dyn crate::observe::Observer) -> Result<CombinedComparison> {
+    if args.models.is_some() {
+        return Err(crate::error::Error::Invalid(
+            "--models: a combined series is compared over its own three structures (planes-apart, planar, coupled); --models takes planar templates".into(),
+        ));
+    }
+    let mut settings = crate::fit::settings::fit_settings(&opts.fit, None)?;
+    settings.scale_by_subject = opts.scale_by_subject;
+    // The planar selection's wide search bounds for every structure.
+    settings.bounds = serde_json::from_value(crate::compare::mechanisms::wide_bounds()).map_err(|e| crate::error::Error::Invalid(e.to_string()))?;
+    let run = crate::fit::RunOptions {
+        out_dir: opts.out_dir.clone(),
+        template: None,
+        template_path: None,
+        settings,
+        threads: opts.threads,
+        trials: None,
+        force: opts.force,
+        shard: opts.shard,
+        merge: opts.merge,
+    };
+    crate::compare::combined::run(ds, &run, obs)
+}
+
 /// Run the comparison, write its files and print the table to standard error.
 ///
 /// Errors: the dataset's and the templates' input errors, a combined maneuver, failures of the
@@ -82,27 +114,7 @@ pub fn run(args: Args) -> Result<()> {
     let out_dir = opts.out_dir.clone();
     let start = std::time::Instant::now();
     if ds.maneuver == crate::data::Maneuver::Combined {
-        if args.models.is_some() {
-            return Err(crate::error::Error::Invalid(
-                "--models: a combined series is compared over its own three structures (planes-apart, planar, coupled); --models takes planar templates".into(),
-            ));
-        }
-        let mut settings = crate::fit::settings::fit_settings(&opts.fit, None)?;
-        settings.scale_by_subject = opts.scale_by_subject;
-        // The planar selection's wide search bounds for every structure.
-        settings.bounds = serde_json::from_value(crate::compare::mechanisms::wide_bounds()).map_err(|e| crate::error::Error::Invalid(e.to_string()))?;
-        let run = crate::fit::RunOptions {
-            out_dir: out_dir.clone(),
-            template: None,
-            template_path: None,
-            settings,
-            threads: opts.threads,
-            trials: None,
-            force: opts.force,
-            shard: opts.shard,
-            merge: opts.merge,
-        };
-        let c = crate::compare::combined::run(&ds, &run, &super::progress::Stderr::new(args.run.quiet))?;
+        let c = run_combined(&ds, &args, &opts, &super::progress::Stderr::new(args.run.quiet))?;
         eprintln!(
             "{:<28} {:>4} {:>12} {:>10} {:>6} {:>12}  share of rated channels with ISO/TS 18571 >= 0.8",
             "structure", "k", "BIC", "dBIC", "best", "median cost"

@@ -363,8 +363,9 @@ fn fit(
 
 /// Fit candidate model structures (the forward selection over the built-in mechanisms, or `models`: template paths, simplest
 /// first) to every trial and let the data choose, as `occufit compare`; writes its folder
-/// (default fits/<dataset>/compare/) and returns compare.json as a dict. Progress, Ctrl-C and
-/// errors as in fit().
+/// (default fits/<dataset>/compare/) and returns compare.json as a dict. A combined series is
+/// compared as the CLI compares it: planes-apart, the 2.5D kernels and the forward selection
+/// over the 2.5D mechanisms (no `models`). Progress, Ctrl-C and errors as in fit().
 #[pyfunction]
 #[pyo3(signature = (dataset_or_path, models=None, seed=0, threads=None, progress=None, *, out=None, force=false, window_s=None,
     particles=None, iterations=None, polish_starts=None, polish_iterations=None, scale_by_subject=false))]
@@ -396,6 +397,10 @@ fn compare<'py>(
         run: run_flags(threads, force),
     };
     let opts = cli::compare::options(&args).map_err(|e| to_py(py, e))?;
+    if ds.maneuver == crate::data::Maneuver::Combined {
+        let c = run::run(py, &progress, move |obs| cli::compare::run_combined(&ds, &args, &opts, obs))?;
+        return json_value(py, &serde_json::to_value(&c).unwrap_or_default());
+    }
     let f = run::run(py, &progress, move |obs| match crate::compare::run_compare(&ds, &opts, obs)? {
         crate::compare::Outcome::Done(f) => Ok(f),
         crate::compare::Outcome::Waiting { step, .. } => Err(crate::error::Error::Invalid(format!("the comparison waits for the fits of step {step}"))),

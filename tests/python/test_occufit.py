@@ -131,6 +131,9 @@ def test_fit_combined_equals_cli(tmp_path):
                         planes_apart=True)
     cli("fit", COMBINED, "--planes-apart", "--out", tmp_path / "cli-apart", "--trials", trials[0], "--seed", "5", "-q", *QUICK)
     assert apart.keys() == ["V01.sagittal", "V01.lateral"]
+    # A combined series is compared over its own structures, as the CLI compares it.
+    with pytest.raises(occufit.OccufitError, match="a combined series is compared over its own three structures"):
+        occufit.compare(COMBINED, models=[str(tmp_path / "cli" / "V01.json")], out=tmp_path / "cmp")
     for f in apart:
         assert without_wall_time(f.to_json()) == without_wall_time((tmp_path / "cli-apart" / f"V01.{f.plane}.json").read_text())
 
