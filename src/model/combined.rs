@@ -658,16 +658,8 @@ impl<const Q: usize> Body25<Q> {
         }
     }
 
-    /// Generalised forces of the passive joints, and of the contacts and belt in `modes`.
-    #[inline]
-    pub fn generalised(&self, t: f64, tr: &Trig25<Q>, q: &SVector<f64, Q>, w: &SVector<f64, Q>, modes: u64) -> SVector<f64, Q> {
-        let mut g = SVector::<f64, Q>::zeros();
-        self.generalised_ax(t, tr, &all_axes(tr, self.n()), q, w, modes, &mut g);
-        g
-    }
-
     /// The blocks' generalised forces term by term from the point Jacobians ([`Body25::kin`]):
-    /// the reference [`Body25::generalised`] is checked against.
+    /// the reference the fused blocks of [`Body25::acceleration`] are checked against.
     pub fn generalised_term_by_term(&self, t: f64, tr: &Trig25<Q>, q: &SVector<f64, Q>, w: &SVector<f64, Q>, modes: u64) -> SVector<f64, Q> {
         let mut g = SVector::<f64, Q>::zeros();
         self.add_springs(q, w, &mut g);
