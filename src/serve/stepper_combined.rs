@@ -117,6 +117,13 @@ impl LoadsHistory {
     }
 }
 
+/// How far back a stepping occupant keeps the loads and its delay records, s: a `delayed`
+/// feedforward looks `Tr` back, the neural delay `d` (and the knots `sample + d`), with half a
+/// second to spare.
+fn occupant_keep_s(tr: [f64; 2], delay_s: f64) -> f64 {
+    tr[0].max(tr[1]) + delay_s + 0.5
+}
+
 /// What the onset detector of combined.md is fed: `max(|a_x|, |a_y|)`.
 fn onset_signal(a: Accel) -> f64 {
     a.x_mps2.abs().max(a.y_mps2.abs())
@@ -150,7 +157,8 @@ struct Occupant25<const Q: usize> {
     ctl: Controller25<Q>,
     columns: Vec<String>,
     opts: SimOptions,
-    /// Every sample received (the integrator's knots are the sample times).
+    /// The samples received back to the reach of the delays (the integrator's knots are the
+    /// sample times).
     hist: LoadsHistory,
     committed: TimingState,
     pending: Option<(f64, TimingState)>,
@@ -167,11 +175,11 @@ impl<const Q: usize> Occupant25<Q> {
         let tr = model.controller.reaction_time_s.per_plane();
         let ctl = prep.ctl.clone();
         Occupant25 {
+            hist: LoadsHistory::new(occupant_keep_s(tr, ctl.delay_s)),
             prep,
             ctl,
             columns: model.angle_columns(),
             opts,
-            hist: LoadsHistory::new(f64::INFINITY),
             committed: TimingState::per_plane(given_onset, tr),
             pending: None,
             given_onset,
@@ -206,7 +214,7 @@ impl<const Q: usize> SteppingOccupant for Occupant25<Q> {
             if !t.is_finite() {
                 return Err(Error::Invalid(format!("advance: time {t} is not a finite number of seconds")));
             }
-            self.hist = LoadsHistory::new(f64::INFINITY);
+            self.hist = LoadsHistory::new(self.hist.keep_s);
             let mut timing = TimingState::per_plane(self.given_onset, self.tr);
             timing.observe(t, onset_signal(accel));
             self.hist.push_pending(t, accel);
@@ -231,6 +239,12 @@ impl<const Q: usize> SteppingOccupant for Occupant25<Q> {
             None => {}
         }
         commit_or_drop(&mut self.hist, &mut self.committed, &mut self.pending, t);
+        if let Some(tc) = self.hist.committed_last() {
+            // A restore goes back to `tc`: it senses no earlier than `tc - d` and looks the
+            // loads up no earlier than `tc - Tr` (`keep_s` reaches beyond both).
+            self.hist.prune(tc);
+            stepper.forget_before(tc - self.hist.keep_s);
+        }
         let mut timing = self.committed;
         timing.observe(t, onset_signal(accel));
         self.hist.push_pending(t, accel);
@@ -370,4 +384,47 @@ pub fn controller_from_combined(model: &CombinedFile, opts: &StepOptions) -> Res
             demand_from_first: opts.demand_from_first_step,
         }) as Box<dyn SteppingController>
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_long_session_keeps_bounded_memory_and_the_batch_motion() {
+        // 14 s at 1 kHz of a combined pulse repeated every 4 s, every block (20 ms delay, two
+        // lags, belt, contacts): the occupant drops old samples and delay records and still
+        // moves exactly as the batch run on the whole pulse (the general path).
+        let m = CombinedFile::example_model();
+        let t: Vec<f64> = (0..14_000).map(|i| i as f64 * 0.001).collect();
+        let on = |x: f64| (0.5..2.0).contains(&(x % 4.0));
+        let ax: Vec<f64> = t.iter().map(|&x| if on(x) { -5.0 } else { 0.0 }).collect();
+        let ay: Vec<f64> = t.iter().map(|&x| if on(x) { 4.0 } else { 0.0 }).collect();
+        let loads = Loads::new(t.clone(), ax.clone(), ay.clone()).unwrap();
+        let opts = occupant_sim_options(&StepOptions::default()).unwrap();
+        let prep = CombinedPrepared::<4>::new(&m);
+        let g = &m.controller.gains;
+        let sch = prep.schedule(&g.sagittal, &g.lateral, 0.5, m.controller.reaction_time_s.per_plane());
+        let mut q = vec![SVector::<f64, 4>::zeros(); t.len()];
+        prep.run(&sch, &loads, &t, &opts, &mut q, None);
+        let mut occ = Occupant25::<4>::new(&m, Some(0.5), opts);
+        let (mut max_samples, mut max_recs) = (0, 0);
+        for i in 0..t.len() {
+            if i % 7 == 3 {
+                // A probe with another acceleration, re-evaluated away (a restore).
+                occ.advance_to(t[i], Accel { x_mps2: ax[i] + 2.0, y_mps2: ay[i] }).unwrap();
+            }
+            let s = occ.advance_to(t[i], Accel { x_mps2: ax[i], y_mps2: ay[i] }).unwrap();
+            if i + 1 < t.len() {
+                assert_eq!(s.angles_rad, q[i].as_slice().to_vec(), "at {} s", t[i]);
+            }
+            max_samples = max_samples.max(occ.hist.loads.x.time_s.len());
+            max_recs = max_recs.max(occ.run.as_ref().unwrap().0.records_held());
+        }
+        // Samples: pruned in batches once 8192 are held. Records (one per 1 ms step, a few more
+        // at switches): dropped in batches of FORGET_BATCH behind `keep_s` (0.62 s).
+        assert!(max_samples <= 8192, "{max_samples} samples held");
+        let bound = crate::sim::ext::stepping::FORGET_BATCH + 1000;
+        assert!(max_recs <= bound, "{max_recs} records held (bound {bound})");
+    }
 }

@@ -406,13 +406,16 @@ pub(super) struct OccupantExt<const N: usize> {
 impl<const N: usize> OccupantExt<N> {
     pub(super) fn new(model: &ModelFile, given_onset: Option<f64>, opts: SimOptions) -> Self {
         let tr = model.controller.reaction_time_s;
+        let mus = muscles_for::<N>(model);
         OccupantExt {
             body: Body::new(model),
-            mus: muscles_for::<N>(model),
+            // A `delayed` feedforward looks `Tr` back, the neural delay `d` (and the knots
+            // `sample + d`); half a second to spare.
+            hist: History::new(tr + mus.delay_s + 0.5),
+            mus,
             plane: model.plane,
             columns: model.angle_columns(),
             opts,
-            hist: History::new(f64::INFINITY),
             committed: TimingState::new(given_onset, tr),
             pending: None,
             given_onset,
@@ -447,7 +450,7 @@ impl<const N: usize> SteppingOccupant for OccupantExt<N> {
             if !t.is_finite() {
                 return Err(Error::Invalid(format!("advance: time {t} is not a finite number of seconds")));
             }
-            self.hist = History::new(f64::INFINITY);
+            self.hist = History::new(self.hist.keep_s);
             let mut timing = TimingState::new(self.given_onset, self.tr);
             timing.observe(t, a_h);
             self.hist.push_pending(t, a_h);
@@ -473,6 +476,12 @@ impl<const N: usize> SteppingOccupant for OccupantExt<N> {
             None => {}
         }
         advance_history(&mut self.hist, &mut self.committed, &mut self.pending, t);
+        if let Some((tc, _)) = self.hist.committed_last() {
+            // A restore goes back to `tc`: it senses no earlier than `tc - d` and looks the
+            // pulse up no earlier than `tc - Tr` (`keep_s` reaches beyond both).
+            self.hist.prune(tc);
+            stepper.forget_before(tc - self.hist.keep_s);
+        }
         let mut timing = self.committed;
         timing.observe(t, a_h);
         self.hist.push_pending(t, a_h);
@@ -544,6 +553,44 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_long_session_keeps_bounded_memory_and_the_batch_motion() {
+        // 14 s at 1 kHz of a braking pulse repeated every 4 s, `delayed` feedforward (the
+        // longest reach back): the occupant drops old samples and delay records and still moves
+        // exactly as `run_ext` on the whole pulse.
+        use crate::sim::ext::{run_ext, ExtOut};
+        let mut m = crate::modelfile::blocks::example_model(Plane::Sagittal);
+        m.controller.onset_s = Some(0.5);
+        m.controller.feedforward = crate::modelfile::Feedforward::Delayed;
+        let t: Vec<f64> = (0..14_000).map(|i| i as f64 * 0.001).collect();
+        let a: Vec<f64> = t.iter().map(|&x| if (0.5..2.0).contains(&(x % 4.0)) { -6.0 } else { 0.0 }).collect();
+        let pulse = crate::signal::Pulse::new(t.clone(), a.clone()).unwrap();
+        let mut occ = OccupantExt::<2>::new(&m, Some(0.5), SimOptions::default());
+        let body = Body::<2>::new(&m);
+        let mut ctl = muscles_for::<2>(&m);
+        ctl.schedule.tp_s = 0.5 + m.controller.reaction_time_s;
+        let mut phi = vec![SVector::<f64, 2>::zeros(); t.len()];
+        run_ext(&body, &ctl, &pulse, &t, &SimOptions::default(), ExtOut { phi: &mut phi, tension_n: None, rates: None });
+        let (mut max_samples, mut max_recs) = (0, 0);
+        for i in 0..t.len() {
+            if i % 7 == 3 {
+                // A probe with another acceleration, re-evaluated away (a restore).
+                occ.advance_to(t[i], Accel { x_mps2: a[i] - 2.0, y_mps2: 0.0 }).unwrap();
+            }
+            let s = occ.advance_to(t[i], Accel { x_mps2: a[i], y_mps2: 0.0 }).unwrap();
+            if i + 1 < t.len() {
+                assert_eq!(s.angles_rad, vec![phi[i][0], phi[i][1]], "at {} s", t[i]);
+            }
+            max_samples = max_samples.max(occ.hist.pulse.time_s.len());
+            max_recs = max_recs.max(occ.run.as_ref().unwrap().0.records_held());
+        }
+        // Samples: pruned in batches once 8192 are held. Records (one per 1 ms step): dropped in
+        // batches of FORGET_BATCH behind `keep_s` (Tr + d + 0.5 s, some 700 records).
+        assert!(max_samples <= 8192, "{max_samples} samples held");
+        let bound = crate::sim::ext::stepping::FORGET_BATCH + 1000;
+        assert!(max_recs <= bound, "{max_recs} records held (bound {bound})");
     }
 
     #[test]

@@ -34,6 +34,9 @@ struct Rhs<'a, const Q: usize> {
     loads: &'a Loads,
     q0: SVector<f64, Q>,
     recs: Vec<Rec<Q>>,
+    /// Records were dropped from the front of `recs` (a long stepped run): the first one held
+    /// is not where the body left rest.
+    forgot: bool,
     cursor: usize,
     inv_tau: [f64; 2],
     cache_t: f64,
@@ -57,7 +60,7 @@ fn trig_of<const Q: usize>(cache: &mut TrigCache<Q>, q: &SVector<f64, Q>) -> Tri
 impl<const Q: usize> Rhs<'_, Q> {
     /// The sensed state at `ts` (the rest posture before the first step).
     fn sensed(&mut self, ts: f64) -> (SVector<f64, Q>, SVector<f64, Q>) {
-        if self.recs.is_empty() || ts <= self.recs[0].t {
+        if self.recs.is_empty() || (ts <= self.recs[0].t && !self.forgot) {
             return (self.q0, SVector::zeros());
         }
         let r = &self.recs;
@@ -119,13 +122,12 @@ fn step_bound<const Q: usize>(ctl: &Controller25<Q>, opts: &SimOptions) -> f64 {
     step_bound_of(opts.max_step_s, ctl.delay_s, &ctl.lags[..ctl.n_lags])
 }
 
-/// Every static knot of a run in `(lo, hi]` (to 1e-12 s), ascending, merged within 1e-12 s: the
+/// Every static knot of a run started at `t0` in `(lo, hi]` (to 1e-12 s), ascending, merged within 1e-12 s: the
 /// pulse's sample times, the output times, both `tp`, the delayed feedforward's kinks, the
 /// retraction table's times and, with a delay `d`, the sample times, `t_start` and both `tp`
 /// `+ d`. A batch run takes `(t_start, t_end]`; the stepper the window of one advance.
-fn knots<const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads, out_times: &[f64], lo: f64, hi: f64) -> Vec<f64> {
+fn knots<const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads, t0: f64, out_times: &[f64], lo: f64, hi: f64) -> Vec<f64> {
     let s = &ctl.schedule;
-    let t0 = loads.t_start();
     let top = hi + 1e-12;
     // The part of an ascending list that, shifted by `sh`, lies in (lo, top].
     let window = |v: &[f64], sh: f64| (v.partition_point(|&t| t + sh <= lo), v.partition_point(|&t| t + sh <= top));
@@ -201,6 +203,7 @@ impl<'a, const Q: usize> Rhs<'a, Q> {
             loads,
             q0: body.q0,
             recs: Vec::new(),
+            forgot: false,
             cursor: 0,
             inv_tau,
             cache_t: f64::NAN,
@@ -369,7 +372,7 @@ fn integrate<const Q: usize>(
 ) -> (SVector<f64, Q>, SVector<f64, Q>, bool) {
     let t_start = loads.t_start();
     let t_end = t_stop.unwrap_or_else(|| out_times.last().copied().unwrap_or(t_start)).max(t_start);
-    let stat = knots(body, ctl, loads, out_times, t_start, t_end);
+    let stat = knots(body, ctl, loads, t_start, out_times, t_start, t_end);
     let mut rhs = Rhs::new(body, ctl, loads, perfect);
     let mut w = walk_at_start(body, ctl, loads);
     let mut oi = 0;

@@ -205,12 +205,15 @@ impl<'a, const N: usize> Rhs<'a, N> {
 }
 
 /// The static knots of a run besides the pulse's and the output times (ascending): `tp`, the
-/// kinks of a `delayed` feedforward after it, the retraction table's times.
-fn static_knots<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse) -> Vec<f64> {
+/// kinks of a `delayed` feedforward after it (those after `lo` only: a stepper's advance looks
+/// ahead of the time reached, and its pulse can be long), the retraction table's times.
+fn static_knots<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, lo: f64) -> Vec<f64> {
     let sch = &ctl.schedule;
     let mut extra = vec![sch.tp_s];
     if sch.feedforward == crate::modelfile::Feedforward::Delayed {
-        extra.extend(pulse.time_s.iter().map(|t| t + sch.reaction_time_s).filter(|&t| t > sch.tp_s));
+        let tr = sch.reaction_time_s;
+        let from = pulse.time_s.partition_point(|&t| t + tr <= lo);
+        extra.extend(pulse.time_s[from..].iter().map(|t| t + tr).filter(|&t| t > sch.tp_s));
     }
     if let Some(b) = &body.belt {
         extra.extend(b.table.iter().map(|p| p[0]));
@@ -428,7 +431,7 @@ pub fn run_ext<const N: usize>(body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, 
     let t_start = pulse.t_start();
     let t_end = out_times.last().copied().unwrap_or(t_start).max(t_start);
     let d = ctl.delay_s;
-    let extra = static_knots(body, ctl, pulse);
+    let extra = static_knots(body, ctl, pulse, f64::NEG_INFINITY);
     let delayed_pts = [t_start, ctl.schedule.tp_s];
     let mut knots = KnotStream::new(pulse, d, &delayed_pts, out_times, &extra);
     let cap = if d > 0.0 { ((t_end - t_start) / step_bound(ctl, opts)) as usize + 3 * pulse.time_s.len() + 16 } else { 0 };

@@ -86,6 +86,42 @@ impl<const N: usize> Rec<N> {
     }
 }
 
+/// The fewest delay records [`Records::forget_before`] drops at once.
+pub const FORGET_BATCH: usize = 4096;
+
+/// The delay records a resumable run keeps between its advances (both extension steppers'):
+/// the steps, those dropped from the front counted, and the lookup cursor.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Records<const N: usize> {
+    pub recs: Vec<Rec<N>>,
+    pub forgotten: usize,
+    pub cursor: usize,
+}
+
+impl<const N: usize> Records<N> {
+    /// Every record made, the forgotten ones included (what a checkpoint keeps).
+    pub fn count(&self) -> usize {
+        self.forgotten + self.recs.len()
+    }
+
+    /// Back to `count` records (a checkpoint's); panics when some of those were forgotten.
+    pub fn truncate_to(&mut self, count: usize) {
+        let keep = count.checked_sub(self.forgotten).expect("a checkpoint taken before its delay records were forgotten");
+        self.recs.truncate(keep);
+        self.cursor = self.cursor.min(self.recs.len().saturating_sub(1));
+    }
+
+    /// Drop the records that end before `t`, in batches of at least [`FORGET_BATCH`].
+    pub fn forget_before(&mut self, t: f64) {
+        let cut = self.recs.partition_point(|r| r.t + r.h < t);
+        if cut >= FORGET_BATCH {
+            self.recs.drain(..cut);
+            self.forgotten += cut;
+            self.cursor = self.cursor.saturating_sub(cut);
+        }
+    }
+}
+
 /// One RK4 step of length `hh` from `(ta, y)` of `y' = f(t, y)`; the last stage is evaluated at
 /// `tb_eval` (the step's end, or just before it where the right-hand side jumps there).
 #[inline]

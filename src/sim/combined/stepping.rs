@@ -5,23 +5,28 @@
 //! an advance integrates its own interval only (its knots are those of the window it crosses).
 //!
 //! Contract: the samples up to the time reached are never changed; a later call may append
-//! samples. A checkpoint restores the integrator exactly where it was taken. The closed form
+//! samples, and samples older than the reach of the delays (`Tr` of a `delayed` feedforward, the
+//! neural delay) may be dropped from its front. A checkpoint restores the integrator exactly where
+//! it was taken. [`Stepper25::forget_before`] bounds the records a long run keeps. The closed form
 //! after perception is a batch fast path and never taken here; the perfect-model shortcut (the
 //! same ODE) is, when asked for.
 
-use super::{knots, walk, walk_at_start, Rec, Rhs, Y};
+use super::{knots, walk, walk_at_start, Rhs, Y};
 use crate::control::combined::Controller25;
 use crate::model::body::TrigCache;
 use crate::model::combined::Body25;
 use crate::signal::Loads;
 use crate::sim::ext::{End, Walk};
+use crate::sim::rk4::Records;
 use crate::sim::SimOptions;
 use nalgebra::SVector;
 
-/// Everything of the integration at one time but the delay records (which only grow).
+/// Everything of the integration at one time but the delay records (which only grow, but for
+/// those forgotten).
 #[derive(Debug, Clone)]
 pub struct Checkpoint25<const Q: usize> {
     walk: Walk<Y<Q>>,
+    /// Records up to this checkpoint, forgotten ones included.
     n_recs: usize,
     trig: TrigCache<Q>,
     trig_sensed: TrigCache<Q>,
@@ -31,9 +36,10 @@ pub struct Checkpoint25<const Q: usize> {
 
 /// A run of the 2.5D model from rest at the first sample, advanced in pieces.
 pub struct Stepper25<const Q: usize> {
+    /// The first sample's time, where the run started.
+    t_start: f64,
     cp: Checkpoint25<Q>,
-    recs: Vec<Rec<Q>>,
-    cursor: usize,
+    records: Records<Q>,
     perfect: bool,
 }
 
@@ -44,6 +50,7 @@ impl<const Q: usize> Stepper25<Q> {
     /// batch run with the same options does.
     pub fn new(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads, perfect: bool) -> Self {
         Stepper25 {
+            t_start: loads.t_start(),
             cp: Checkpoint25 {
                 walk: walk_at_start(body, ctl, loads),
                 n_recs: 0,
@@ -52,8 +59,7 @@ impl<const Q: usize> Stepper25<Q> {
                 cache_t: f64::NAN,
                 cache_u: SVector::zeros(),
             },
-            recs: Vec::new(),
-            cursor: 0,
+            records: Records::default(),
             perfect,
         }
     }
@@ -70,14 +76,25 @@ impl<const Q: usize> Stepper25<Q> {
 
     /// The integrator where it is.
     pub fn checkpoint(&self) -> Checkpoint25<Q> {
-        Checkpoint25 { n_recs: self.recs.len(), ..self.cp.clone() }
+        Checkpoint25 { n_recs: self.records.count(), ..self.cp.clone() }
     }
 
-    /// Back to a checkpoint of this run.
+    /// Back to a checkpoint of this run, taken after the records it needs were last forgotten
+    /// (panics otherwise: its records are gone).
     pub fn restore(&mut self, cp: &Checkpoint25<Q>) {
-        self.recs.truncate(cp.n_recs);
+        self.records.truncate_to(cp.n_recs);
         self.cp = cp.clone();
-        self.cursor = self.cursor.min(self.recs.len().saturating_sub(1));
+    }
+
+    /// As [`crate::sim::ext::stepping::ExtStepper::forget_before`]: the records that end before
+    /// `t` (s) go, in batches; the run is not to sense an earlier time again.
+    pub fn forget_before(&mut self, t: f64) {
+        self.records.forget_before(t);
+    }
+
+    /// Delay records held (besides the loads, the memory a run keeps).
+    pub fn records_held(&self) -> usize {
+        self.records.recs.len()
     }
 
     /// Integrate to the sample time `t_end` of `loads` with `ctl` (its `tp` may have become known
@@ -88,15 +105,16 @@ impl<const Q: usize> Stepper25<Q> {
         let cp = &mut self.cp;
         // The batch run's knots in this advance's window (a margin behind the time reached,
         // far wider than the 1e-12 s merging, so that merged knots come out the same).
-        let stat = knots(body, ctl, loads, &loads.x.time_s, cp.walk.t - 1e-6, t_end);
+        let stat = knots(body, ctl, loads, self.t_start, &loads.x.time_s, cp.walk.t - 1e-6, t_end);
         let mut rhs = Rhs::new(body, ctl, loads, self.perfect);
-        rhs.recs = std::mem::take(&mut self.recs);
-        rhs.cursor = self.cursor;
+        rhs.recs = std::mem::take(&mut self.records.recs);
+        rhs.forgot = self.records.forgotten > 0;
+        rhs.cursor = self.records.cursor;
         (rhs.trig, rhs.trig_sensed, rhs.cache_t, rhs.cache_u) = (cp.trig, cp.trig_sensed, cp.cache_t, cp.cache_u);
         let finished = walk(&mut rhs, &stat, &mut cp.walk, t_end, End::OnKnot, opts, |_, _| {});
         (cp.trig, cp.trig_sensed, cp.cache_t, cp.cache_u) = (rhs.trig, rhs.trig_sensed, rhs.cache_t, rhs.cache_u);
-        self.cursor = rhs.cursor;
-        self.recs = rhs.recs;
+        self.records.cursor = rhs.cursor;
+        self.records.recs = rhs.recs;
         finished
     }
 }

@@ -5,20 +5,28 @@
 //! only.
 //!
 //! Contract: the samples of the pulse up to the time reached are never changed; a later call may
-//! append samples. A checkpoint restores the integrator exactly where it was taken.
+//! append samples, and samples older than the reach of the delays (`Tr` of a `delayed`
+//! feedforward, the neural delay) may be dropped from its front. A checkpoint restores the
+//! integrator exactly where it was taken. [`ExtStepper::forget_before`] bounds the records a long
+//! run keeps.
 
-use super::{static_knots, walk, End, KnotStream, Rec, Rhs, Walk, Y};
+pub use crate::sim::rk4::FORGET_BATCH;
+
+use super::{static_knots, walk, End, KnotStream, Rhs, Walk, Y};
 use crate::control::muscles::Muscles;
 use crate::model::body::{Body, TrigCache};
 use crate::signal::Pulse;
+use crate::sim::rk4::Records;
 use crate::sim::SimOptions;
 use nalgebra::SVector;
 
-/// Everything of the integration at one time but the delay records (which only grow).
+/// Everything of the integration at one time but the delay records (which only grow, but for
+/// those forgotten).
 #[derive(Clone)]
 pub struct Checkpoint<const N: usize> {
     walk: Walk<Y<N>>,
     rest_until: f64,
+    /// Records up to this checkpoint, forgotten ones included.
     n_recs: usize,
     trig: TrigCache<N>,
     trig_sensed: TrigCache<N>,
@@ -30,8 +38,7 @@ pub struct Checkpoint<const N: usize> {
 pub struct ExtStepper<const N: usize> {
     t_start: f64,
     cp: Checkpoint<N>,
-    recs: Vec<Rec<N>>,
-    cursor: usize,
+    records: Records<N>,
 }
 
 impl<const N: usize> ExtStepper<N> {
@@ -50,8 +57,7 @@ impl<const N: usize> ExtStepper<N> {
                 cache_t: f64::NAN,
                 cache_u: SVector::zeros(),
             },
-            recs: Vec::new(),
-            cursor: 0,
+            records: Records::default(),
         }
     }
 
@@ -62,14 +68,27 @@ impl<const N: usize> ExtStepper<N> {
 
     /// The integrator where it is.
     pub fn checkpoint(&self) -> Checkpoint<N> {
-        Checkpoint { n_recs: self.recs.len(), ..self.cp.clone() }
+        Checkpoint { n_recs: self.records.count(), ..self.cp.clone() }
     }
 
-    /// Back to a checkpoint of this run.
+    /// Back to a checkpoint of this run, taken after the records it needs were last forgotten
+    /// (panics otherwise: its records are gone).
     pub fn restore(&mut self, cp: &Checkpoint<N>) {
-        self.recs.truncate(cp.n_recs);
+        self.records.truncate_to(cp.n_recs);
         self.cp = cp.clone();
-        self.cursor = self.cursor.min(self.recs.len().saturating_sub(1));
+    }
+
+    /// Drop the delay records that end before `t` (s), in batches of at least
+    /// [`FORGET_BATCH`]: a run that is to sense no earlier time than `t` again (the neural delay
+    /// looks `d` back from the time reached) keeps bounded memory, with the same results.
+    /// Checkpoints taken before the records they need were forgotten cannot be restored.
+    pub fn forget_before(&mut self, t: f64) {
+        self.records.forget_before(t);
+    }
+
+    /// Delay records held (the memory a run keeps besides its pulse).
+    pub fn records_held(&self) -> usize {
+        self.records.recs.len()
     }
 
     /// Integrate to the sample time `t_end` of `pulse` with `ctl` (its `tp` may have become
@@ -80,7 +99,7 @@ impl<const N: usize> ExtStepper<N> {
     /// checkpoint to go on from before).
     pub fn advance(&mut self, body: &Body<N>, ctl: &Muscles<N>, pulse: &Pulse, t_end: f64, opts: &SimOptions) -> bool {
         // The knot lists of `run_ext`, whole (the stream passes over what is behind).
-        let extra = static_knots(body, ctl, pulse);
+        let extra = static_knots(body, ctl, pulse, self.cp.walk.t - 1e-6);
         let delayed_pts = [self.t_start, ctl.schedule.tp_s];
         let mut knots = KnotStream::new(pulse, ctl.delay_s, &delayed_pts, &pulse.time_s, &extra);
         // Start each list where `next_after` would have passed over to (the same positions).
@@ -89,15 +108,15 @@ impl<const N: usize> ExtStepper<N> {
             knots.idx[i] = l.partition_point(|&x| x + sh <= t0 + 1e-12);
         }
         let cp = &mut self.cp;
-        let mut rhs = Rhs::new(body, ctl, pulse, std::mem::take(&mut self.recs));
+        let mut rhs = Rhs::new(body, ctl, pulse, std::mem::take(&mut self.records.recs));
         rhs.hist.rest_until = cp.rest_until;
-        rhs.hist.cursor = self.cursor;
+        rhs.hist.cursor = self.records.cursor;
         (rhs.trig, rhs.trig_sensed, rhs.cache_t, rhs.cache_u) = (cp.trig, cp.trig_sensed, cp.cache_t, cp.cache_u);
         let finished = walk(&mut rhs, &mut knots, &mut cp.walk, t_end, End::OnKnot, opts, |_, _| {});
         cp.rest_until = rhs.hist.rest_until;
         (cp.trig, cp.trig_sensed, cp.cache_t, cp.cache_u) = (rhs.trig, rhs.trig_sensed, rhs.cache_t, rhs.cache_u);
-        self.cursor = rhs.hist.cursor;
-        self.recs = rhs.hist.recs;
+        self.records.cursor = rhs.hist.cursor;
+        self.records.recs = rhs.hist.recs;
         finished
     }
 }
