@@ -23,10 +23,11 @@ run: build
 ifeq ($(COMBINED),yes)
 	$(BIN) check $(DATASET)
 	$(BIN) compare $(DATASET) --out $(FITS)/compare
-	@# The chosen 2.5D structure; when the comparison chose the planes-apart fit, the planar
-	@# population steps on its fits (one plane at a time).
-	@if grep -qs '"chosen": *"planes-apart"' $(FITS)/compare/compare.json; then \
-	  src="--fits $(FITS)/compare/planes-apart"; what="the planes-apart fits, per plane"; \
+	@# The chosen 2.5D structure; when the comparison chose a planes-apart fit (bare or with
+	@# mechanisms), the planar population steps on its fits (one plane at a time).
+	@if grep -qs '"chosen": *"planes-apart' $(FITS)/compare/compare.json; then \
+	  chosen=$$(sed -n 's/^ *"chosen": *"\([^"]*\)".*/\1/p' $(FITS)/compare/compare.json); \
+	  src="--fits $(FITS)/compare/$$chosen"; what="the $$chosen fits, per plane"; \
 	else src="--compare $(FITS)/compare"; what="the chosen 2.5D structure, both planes"; fi; \
 	set -x; \
 	$(BIN) types $(DATASET) $$src && \

@@ -34,6 +34,7 @@ fn benches(c: &mut Criterion) {
             force: true,
             shard: None,
             merge: false,
+            planes: None,
         };
         fit_dataset(&ds, &o, &Silent).unwrap()
     };

@@ -20,6 +20,7 @@ fn opts(out: &Path, threads: Option<usize>, trials: Option<Vec<String>>) -> RunO
         force: true,
         shard: None,
         merge: false,
+        planes: None,
     }
 }
 

@@ -29,6 +29,7 @@ fn benches(c: &mut Criterion) {
         force: true,
         shard: None,
         merge: false,
+        planes: None,
     };
     let fits = fit_dataset(&ds, &run, &Silent).expect("fit of the shipped data");
 

@@ -61,3 +61,117 @@ fn the_matched_combined_series_chooses_the_coupled_body() {
         assert!(cost("chosen", id) <= cost("coupled", id) * 1.01 + 1e-12, "{id}: {} against {}", cost("chosen", id), cost("coupled", id));
     }
 }
+
+/// A combined series whose body is two planar models run apart, each with a passive L4/L5 joint
+/// (no coupling at all), written in data-format.md's layout: per trial the sagittal model on
+/// `a_x` (0.8 g braking) gives the pitch channels, the lateral one on `-a_y` (0.9 g, to either
+/// side) the roll channels, 0.05 deg of (seeded) noise on every angle. (With 0.2 deg on smaller
+/// motions the coupled body with a lumbar joint fits it as well, and wins by its fewer
+/// parameters.)
+fn planes_apart_series(dir: &std::path::Path, n: usize) {
+    use occufit::modelfile::{blocks::PassiveJoint, Gains, ModelFile, SegmentRef};
+    use occufit::signal::{Plane, Pulse};
+    let t: Vec<f64> = (0..=300).map(|i| -0.5 + i as f64 * 0.01).collect();
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut noise = move || {
+        // Box-Muller on a 64-bit LCG.
+        let mut u = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let (a, b) = (u(), u());
+        0.05 * (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+    };
+    let mut trials = Vec::new();
+    for k in 0..n {
+        let f = 0.8 + 0.45 * k as f64 / (n - 1) as f64;
+        let side = if k % 3 == 1 { -1.0 } else { 1.0 };
+        let ramp = |x: f64| if x <= 0.0 { 0.0 } else { (x / 0.15).min(1.0) };
+        let ax_g: Vec<f64> = t.iter().map(|&x| -0.8 * ramp(x)).collect();
+        let ay_g: Vec<f64> = t.iter().map(|&x| side * 0.9 * ramp(x)).collect();
+        let mut cols: Vec<Vec<f64>> = Vec::new();
+        for (plane, a_h) in
+            [(Plane::Sagittal, ax_g.iter().map(|a| a * 9.80665).collect::<Vec<_>>()), (Plane::Lateral, ay_g.iter().map(|a| -a * 9.80665).collect())]
+        {
+            let mut m = ModelFile::default_for(plane);
+            let g = |kp_l: f64, kd_l: f64, kp_h: f64, kd_h: f64| Gains { kp_low: kp_l * f, kd_low: kd_l * f, kp_high: kp_h * f, kd_high: kd_h * f };
+            m.controller.gains = vec![g(25.0, 7.0, 70.0, 14.0), g(35.0, 6.0, 90.0, 15.0)];
+            m.controller.reaction_time_s = 0.10 + 0.01 * k as f64;
+            m.controller.onset_s = Some(0.0);
+            m.passive = Some(vec![PassiveJoint {
+                joint: SegmentRef::Name("torso".into()),
+                stiffness_nm_per_rad: 150.0,
+                cubic_nm_per_rad3: 0.0,
+                damping_nms_per_rad: 0.0,
+            }]);
+            let pulse = Pulse::new(t.clone(), a_h).unwrap();
+            let tr = occufit::sim::simulate(&m, &pulse, &t, &occufit::sim::SimOptions::default()).unwrap();
+            cols.extend(tr.angles_deg);
+        }
+        // cols: torso pitch, head pitch, torso roll, head roll.
+        let mut csv = String::from("time_s,accel_x_g,accel_y_g,torso_pitch_deg,torso_roll_deg,head_pitch_deg,head_roll_deg\n");
+        for i in 0..t.len() {
+            csv.push_str(&format!(
+                "{:.2},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3}\n",
+                t[i],
+                ax_g[i],
+                ay_g[i],
+                cols[0][i] + noise(),
+                cols[2][i] + noise(),
+                cols[1][i] + noise(),
+                cols[3][i] + noise()
+            ));
+        }
+        let id = format!("A{:02}", k + 1);
+        std::fs::write(dir.join(format!("{id}.csv")), csv).unwrap();
+        trials.push(
+            serde_json::json!({"id": id, "file": format!("{id}.csv"), "subject": {"id": format!("S{k}")}, "awareness": "unaware", "trial": 1, "onset_s": 0.0}),
+        );
+    }
+    let ds = serde_json::json!({"name": "planes apart with lumbar joints (synthetic)", "maneuver": "combined", "speed_kmh": 50, "restraint": "none", "seat": "none", "trials": trials});
+    std::fs::write(dir.join("dataset.json"), serde_json::to_string_pretty(&ds).unwrap()).unwrap();
+}
+
+#[test]
+fn a_body_of_two_planes_apart_with_lumbar_joints_is_chosen_as_such() {
+    // The 2.5D selection adds the lumbar joint; the planes-apart fit is then given the same
+    // mechanism in its planar form, and, the body being exactly that, wins the final choice
+    // (before, the bare planes-apart fit was all the 2.5D structure was compared with).
+    let data = tempfile::tempdir().unwrap();
+    planes_apart_series(data.path(), 6);
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_occufit")).arg("compare").arg(data.path()).arg("--out").arg(dir.path()).arg("--quiet").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("compare.json")).unwrap()).unwrap();
+    let chosen = c["chosen"].as_str().unwrap().to_string();
+    for x in c["candidates"].as_array().unwrap() {
+        eprintln!("{:<40} BIC {:>10.1}  delta {:>9.1}  median cost {:.4}", x["name"].as_str().unwrap(), x["bic"], x["delta_bic"], x["median_cost"]);
+    }
+    eprintln!("chosen {chosen}; selected 2.5D minus planes-apart with its mechanisms: {}", c["final_delta_bic_vs_planes_apart_with_mechanisms"]);
+    assert!(chosen.starts_with("planes-apart+") && chosen.split('+').any(|m| m == "lumbar"), "chosen {chosen}");
+    assert!(c["final_delta_bic_vs_planes_apart_with_mechanisms"].as_f64().unwrap() > 10.0, "{}", c["final_delta_bic_vs_planes_apart_with_mechanisms"]);
+    assert!(c["chosen_fits_dir"].is_null());
+    // Its fits: both planes of every trial, one summary of both.
+    let fits = dir.path().join(&chosen);
+    for k in 1..=6 {
+        for p in ["sagittal", "lateral"] {
+            assert!(fits.join(format!("A{k:02}.{p}.json")).is_file(), "A{k:02}.{p}.json");
+        }
+    }
+    assert_eq!(std::fs::read_to_string(fits.join("summary.csv")).unwrap().lines().count(), 1 + 12);
+    // `make run`'s population steps on it (the planar ones, per plane) and the 2.5D ones' refusal.
+    let run = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_occufit")).args(args).output().unwrap();
+    let ds = data.path().to_str().unwrap();
+    let f = fits.to_str().unwrap();
+    let o = run(&["types", ds, "--fits", f]);
+    assert!(o.status.success(), "types: {}", String::from_utf8_lossy(&o.stderr));
+    let d = dir.path().join("defaults.json");
+    let o = run(&["defaults", ds, "--fits", f, "--out", d.to_str().unwrap()]);
+    assert!(o.status.success(), "defaults: {}", String::from_utf8_lossy(&o.stderr));
+    let html = dir.path().join("report.html");
+    let o = run(&["report", ds, "--fits", f, "--defaults", d.to_str().unwrap(), "--out", html.to_str().unwrap()]);
+    assert!(o.status.success() && html.is_file(), "report: {}", String::from_utf8_lossy(&o.stderr));
+    let o = run(&["types", ds, "--compare", dir.path().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("--fits of its folder `{chosen}`")), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -101,6 +101,7 @@ fn a_warm_start_with_a_tr_per_plane_starts_a_one_tr_fit_from_each() {
             force: false,
             shard: None,
             merge: false,
+            planes: None,
         };
         let jobs = occufit::fit::combined::jobs(&ds, &opts, &CombinedFile::default_model()).unwrap();
         let job = jobs.iter().find(|j| j.trial.id == id).unwrap();

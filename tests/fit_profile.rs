@@ -53,6 +53,7 @@ fn run_options(settings: &FitSettings, ids: &[&str]) -> RunOptions {
         force: true,
         shard: None,
         merge: false,
+        planes: None,
     }
 }
 

@@ -69,6 +69,7 @@ fn opts(out: &Path, threads: usize) -> RunOptions {
         force: false,
         shard: None,
         merge: false,
+        planes: None,
     }
 }
 

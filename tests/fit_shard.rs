@@ -85,6 +85,7 @@ fn a_cancelled_fit_starts_and_writes_no_further_trial() {
         force: false,
         shard: None,
         merge: false,
+        planes: None,
     };
     let obs = CancelAfter { after: 2, done: Default::default() };
     let r = occufit::fit::fit_dataset(&ds, &opts, &obs);

@@ -37,6 +37,7 @@ fn report_is_self_contained_and_json_matches_fit_files() {
         force: false,
         shard: None,
         merge: false,
+        planes: None,
     };
     fit_dataset(&ds, &run, &Silent).unwrap();
     let d = make_defaults(

@@ -100,6 +100,7 @@ pub fn run_combined(ds: &crate::data::Dataset, args: &Args, opts: &CompareOption
         force: opts.force,
         shard: opts.shard,
         merge: opts.merge,
+        planes: None,
     };
     crate::compare::combined::run(ds, &run, obs)
 }
@@ -142,6 +143,9 @@ pub fn run(args: Args) -> Result<()> {
         }
         if let Some(d) = c.final_delta_bic_vs_planes_apart {
             eprintln!("the selected 2.5D structure against planes-apart (common samples): BIC {d:+.1}");
+        }
+        if let Some(d) = c.final_delta_bic_vs_planes_apart_with_mechanisms {
+            eprintln!("the selected 2.5D structure against planes-apart with its mechanisms (common samples): BIC {d:+.1}");
         }
         eprintln!("chosen: {}; in {:.1} s; results in {}", c.chosen, start.elapsed().as_secs_f64(), out_dir.join("compare.json").display());
         return Ok(());

@@ -147,5 +147,6 @@ pub fn run_options_with(args: &Args, template: Option<ModelFile>) -> Result<RunO
         force: args.run.force,
         shard: args.run.shard,
         merge: args.run.merge,
+        planes: None,
     })
 }

@@ -21,12 +21,15 @@
 //! bolsters, each added at its no-effect value with the parent's fits as
 //! warm starts (so a child never fits worse than its parent), by the planar rule: the best
 //! child is taken when its total BIC is lower by more than 10 + 2 per trial and it lowers the
-//! BIC of at least a quarter of the trials (and three). The selected 2.5D structure is chosen
-//! when its total BIC is below the planes-apart fit's on their common samples, else the
-//! planes-apart fit (known asymmetry: the planes-apart fit is not given the planar mechanisms).
+//! BIC of at least a quarter of the trials (and three). The planes-apart fit is then given the
+//! selected structure's mechanisms in their planar form (`planes-apart+<mechanisms>`: the planar
+//! selection's blocks, per plane where they act), and the final choice is the lowest total BIC,
+//! on their common samples, of the selected 2.5D structure, the planes-apart fit and the
+//! planes-apart fit with those mechanisms: two bodies with the same blocks, coupled or apart.
 //! Every structure on the path is rated (ISO/TS 18571 of the four angle channels, channels that
 //! move at least 3 deg).
 
+use crate::compare::mechanisms::Mechanism;
 use crate::data::Dataset;
 use crate::error::{Error, Result};
 use crate::fit::combined::fit_dataset as fit_combined;
@@ -37,6 +40,7 @@ use crate::fit::{fit_dataset, RunOptions};
 use crate::modelfile::combined::{CombinedFile, InternalModel};
 use crate::observe::{Observer, Prefixed};
 use crate::rating::rate;
+use crate::signal::Plane;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -93,6 +97,11 @@ pub struct CombinedComparison {
     /// for a shard.
     #[serde(default)]
     pub final_delta_bic_vs_planes_apart: Option<f64>,
+    /// The total BIC of the selected 2.5D structure minus that of the planes-apart fit with the
+    /// same mechanisms in their planar form (`planes-apart+<mechanisms>`), on the finalists'
+    /// common effective samples; `None` when the selection added no mechanism, or for a shard.
+    #[serde(default)]
+    pub final_delta_bic_vs_planes_apart_with_mechanisms: Option<f64>,
     /// The folder (in the comparison's) of the chosen 2.5D structure's final fits: its
     /// population pass ([`super::CHOSEN_DIR`]); `None` when planes-apart is chosen (its fits are
     /// under `planes-apart/`) or for a shard.
@@ -156,8 +165,17 @@ fn rate_targets(targets: &[Target], out_times: &[f64], ev: &Evaluation) -> BTree
 fn fit_planes_apart(ds: &Dataset, opts: &RunOptions, obs: &dyn Observer, warm_dir: &Path) -> Result<BTreeMap<String, TrialInfo>> {
     let fits = fit_dataset(ds, opts, &Prefixed { inner: obs, prefix: "planes-apart".into() })?;
     write_planes_apart_warm(&fits, warm_dir)?;
+    let rated = rate_planar(ds, opts, &fits)?;
+    Ok(planar_info(&fits, rated))
+}
+
+/// Channel -> (ISO/TS 18571 overall, peak |measured| deg) of one fit (`None`: not rated).
+type Ratings = Option<BTreeMap<String, (f64, f64)>>;
+
+/// ISO/TS 18571 of every angle channel of planar fits made under `opts`.
+fn rate_planar(ds: &Dataset, opts: &RunOptions, fits: &[crate::fit::TrialFit]) -> Result<Vec<Ratings>> {
     let jobs = crate::fit::jobs(ds, &RunOptions { shard: None, ..opts.clone() })?;
-    let rated: Vec<Option<BTreeMap<String, (f64, f64)>>> = fits
+    Ok(fits
         .par_iter()
         .map(|f| {
             let job = jobs.iter().find(|j| j.trial.id == f.record.trial_id && j.plane == f.record.plane)?;
@@ -167,7 +185,11 @@ fn fit_planes_apart(ds: &Dataset, opts: &RunOptions, obs: &dyn Observer, warm_di
                 Some(rate_targets(&p.targets, &p.out_times, &ev))
             })
         })
-        .collect();
+        .collect())
+}
+
+/// Per trial, the information of both planes' planar fits together.
+fn planar_info(fits: &[crate::fit::TrialFit], rated: Vec<Ratings>) -> BTreeMap<String, TrialInfo> {
     let mut per: BTreeMap<String, TrialInfo> = BTreeMap::new();
     for (f, r) in fits.iter().zip(rated) {
         let rec = &f.record;
@@ -175,7 +197,55 @@ fn fit_planes_apart(ds: &Dataset, opts: &RunOptions, obs: &dyn Observer, warm_di
         add_info(t, &rec.information, rec.parameters.len(), rec.cost, rec.parameters.iter().filter(|p| p.at_bound).count());
         t.ratings.extend(r.unwrap_or_default());
     }
-    Ok(per)
+    per
+}
+
+/// The planar form in `plane` of the 2.5D mechanism `name` ([`MECHANISMS`]): none where it
+/// does not act in that plane (the backrest laterally, the bolsters sagittally).
+pub fn planar_mechanism(name: &str, plane: Plane) -> Option<Mechanism> {
+    match (name, plane) {
+        ("lag", _) => Some(Mechanism::Lag),
+        ("lag2", _) => Some(Mechanism::Lag2),
+        ("delay", _) => Some(Mechanism::Delay),
+        ("head-weight", _) => Some(Mechanism::HeadWeight),
+        ("lumbar", _) => Some(Mechanism::Lumbar),
+        ("neck", _) => Some(Mechanism::Neck),
+        ("backrest", Plane::Sagittal) => Some(Mechanism::Backrest),
+        ("supports", Plane::Lateral) => Some(Mechanism::Supports),
+        _ => None,
+    }
+}
+
+/// The planes-apart structure with the mechanisms `set` ([`MECHANISMS`] indices) in their planar
+/// form in each plane ([`planar_mechanism`]; the planar selection's templates, bounds and no-effect
+/// starts), warm-started from the planes-apart fits: the same mechanisms as the selected 2.5D
+/// structure, so that the final choice compares two bodies with the same blocks (one coupled, one
+/// apart) rather than a 2.5D body with blocks against a bare planar one. Fits in
+/// `base.out_dir/<name>/` (`<id>.<plane>.json`, one `summary.csv` of both planes).
+fn fit_planes_apart_with(ds: &Dataset, base: &RunOptions, set: &[usize], name: &str, obs: &dyn Observer) -> Result<BTreeMap<String, TrialInfo>> {
+    let dir = base.out_dir.join(name);
+    let mut fits = Vec::new();
+    let mut rated = Vec::new();
+    for plane in [Plane::Sagittal, Plane::Lateral] {
+        let mech: Vec<Mechanism> = set.iter().filter_map(|&i| planar_mechanism(MECHANISMS[i].0, plane)).collect();
+        let template = crate::compare::mechanisms::template(&mech, plane);
+        let tfile = base.out_dir.join("templates").join(format!("{name}.{}.json", plane.as_str()));
+        crate::io::write_json_atomic(&tfile, &template)?;
+        let mut settings = base.settings.clone();
+        settings.free = Vec::new();
+        crate::fit::settings_from_template(&template, &tfile, &mut settings)?;
+        settings.warm_from = Some(base.out_dir.join(CANDIDATES[0]));
+        let opts =
+            RunOptions { out_dir: dir.clone(), template: Some(template), template_path: Some(tfile), settings, planes: Some(vec![plane]), ..base.clone() };
+        let f = fit_dataset(ds, &opts, &Prefixed { inner: obs, prefix: format!("{name} ({})", plane.as_str()) })?;
+        rated.extend(rate_planar(ds, &opts, &f)?);
+        fits.extend(f);
+    }
+    // Each plane's run wrote its own `summary.csv`: one of both.
+    if base.shard.is_none() {
+        crate::io::write_atomic(&dir.join("summary.csv"), crate::fit::summary_csv(&fits).as_bytes())?;
+    }
+    Ok(planar_info(&fits, rated))
 }
 
 /// Per trial, the planes-apart fit as a 2.5D warm start: the sagittal fit's gains on the `theta`
@@ -379,6 +449,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
     let mut chosen = base_i;
     let mut steps = Vec::new();
     let mut final_delta = None;
+    let mut final_delta_with = None;
     let mut chosen_dir = None;
     if base.shard.is_none() {
         // Forward selection from the better 2.5D structure, also when the planes-apart fit won
@@ -445,12 +516,32 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
                 None => break,
             }
         }
-        // The selected 2.5D structure against the planes-apart fit, on their common samples.
-        let last = bics(&[&fitted[0], &fitted[parent]])?;
-        let delta = last[1].values().sum::<f64>() - last[0].values().sum::<f64>();
-        final_delta = Some(delta);
-        chosen = if delta < 0.0 { parent } else { 0 };
-        if chosen != 0 {
+        // The planes-apart fit with the selected structure's mechanisms in their planar form
+        // (when it has any), so that the final choice is between bodies with the same blocks.
+        let with_i = if current.is_empty() {
+            None
+        } else {
+            let name = std::iter::once(CANDIDATES[0].to_string()).chain(current.iter().map(|&i| MECHANISMS[i].0.to_string())).collect::<Vec<_>>().join("+");
+            let per = fit_planes_apart_with(ds, base, &current, &name, obs)?;
+            fitted.push(Fitted { name, per });
+            Some(fitted.len() - 1)
+        };
+        // The selected 2.5D structure against the planes-apart fits, on their common samples:
+        // the lowest total BIC is chosen.
+        let mut finalists = vec![0, parent];
+        finalists.extend(with_i);
+        let last = bics(&finalists.iter().map(|&i| &fitted[i]).collect::<Vec<_>>())?;
+        let totals_f: Vec<f64> = last.iter().map(|b| b.values().sum::<f64>()).collect();
+        final_delta = Some(totals_f[1] - totals_f[0]);
+        if let Some(i) = with_i {
+            final_delta_with = Some(totals_f[1] - totals_f[2]);
+            let better = ids.iter().filter(|id| last[2][*id] < last[0][*id]).count();
+            cand_bic.push((totals_f[2], better, totals_f[0]));
+            debug_assert_eq!(cand_bic.len(), i + 1);
+        }
+        let best_f = (0..finalists.len()).min_by(|&a, &b| totals_f[a].total_cmp(&totals_f[b])).expect("finalists");
+        chosen = finalists[best_f];
+        if chosen == parent {
             // The population pass of the chosen structure (as the planar comparison's): from
             // each trial's own fit, the parameters it put at a search bound held at the median
             // of the trials that determine them where the trial's BIC supports it.
@@ -508,11 +599,12 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
         .collect();
     let out = CombinedComparison {
         dataset: ds.dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
-        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with common effective sample sizes (per trial those of the compared candidate with the lowest cost: of the three base structures, then of the parent and its children at each step), k = fitted parameters + one variance per channel; summed over the trials; forward selection of lag, lag2, delay, head-weight, lumbar, neck, backrest and supports from the better of planar and coupled (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three); chosen: the selected 2.5D structure when its total BIC is below the planes-apart fit's on their common samples, else planes-apart (which is not given the planar mechanisms)".into(),
+        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with common effective sample sizes (per trial those of the compared candidate with the lowest cost: of the three base structures, then of the parent and its children at each step), k = fitted parameters + one variance per channel; summed over the trials; forward selection of lag, lag2, delay, head-weight, lumbar, neck, backrest and supports from the better of planar and coupled (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three); chosen: of the selected 2.5D structure, the planes-apart fit and (when the selection added mechanisms) the planes-apart fit with the same mechanisms in their planar form, the lowest total BIC on their common samples".into(),
         candidates,
         steps,
         chosen: fitted[chosen].name.clone(),
         final_delta_bic_vs_planes_apart: final_delta,
+        final_delta_bic_vs_planes_apart_with_mechanisms: final_delta_with,
         chosen_fits_dir: chosen_dir,
         trials,
     };

@@ -366,8 +366,8 @@ pub struct ChosenCombined {
 /// `compare.json`) chose: `Ok(None)` when the file is the comparison of a planar series.
 ///
 /// Errors: no readable `compare.json`; one that is neither comparison (message naming the
-/// file); a chosen structure `planes-apart` (its fits are planar: the 2.5D population steps
-/// need a 2.5D structure).
+/// file); a chosen structure `planes-apart` or `planes-apart+<mechanisms>` (its fits are
+/// planar: the 2.5D population steps need a 2.5D structure).
 pub fn chosen_combined(dir: &Path) -> Result<Option<ChosenCombined>> {
     let file = if dir.is_dir() { dir.join("compare.json") } else { dir.to_path_buf() };
     let text = std::fs::read_to_string(&file).map_err(|e| Error::io(&file, e))?;
@@ -382,9 +382,16 @@ pub fn chosen_combined(dir: &Path) -> Result<Option<ChosenCombined>> {
             ));
         }
     };
-    if comparison.chosen == combined::CANDIDATES[0] {
+    if comparison.chosen.split('+').next() == Some(combined::CANDIDATES[0]) {
         return Err(Error::input(
-            crate::error::Diagnostic::new(&file, "the comparison chose `planes-apart` (planar fits); the 2.5D population steps need a 2.5D structure: give --fits of the planes-apart folder for the planar steps").field("chosen"),
+            crate::error::Diagnostic::new(
+                &file,
+                format!(
+                    "the comparison chose `{0}` (planar fits); the 2.5D population steps need a 2.5D structure: give --fits of its folder `{0}` for the planar steps",
+                    comparison.chosen
+                ),
+            )
+            .field("chosen"),
         ));
     }
     let base = file.parent().map(Path::to_path_buf).unwrap_or_default();
@@ -496,6 +503,7 @@ fn fit_candidate(
         force: opts.force,
         shard: None,
         merge: false,
+        planes: None,
     };
     let complete = !opts.force && up_to_date(ds, &run)?;
     let obs = Prefixed { inner: obs, prefix: format!("{label} {}", c.name) };

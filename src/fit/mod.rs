@@ -688,6 +688,9 @@ pub struct RunOptions {
     /// Fit nothing: every selected trial must have an up-to-date fit file (from the shards of
     /// a job array); writes `summary.csv` of them all.
     pub merge: bool,
+    /// Fit only these planes of the trials (a combined series' planes fitted apart with a
+    /// template per plane); `None`: every plane of the maneuver.
+    pub planes: Option<Vec<Plane>>,
 }
 
 /// Shard `index` (1-based) of `count`: the selected trials whose position in the dataset (among
@@ -765,7 +768,7 @@ pub fn jobs<'a>(ds: &'a Dataset, opts: &RunOptions) -> Result<Vec<Job<'a>>> {
     let mut v = Vec::new();
     for trial in selected_trials(ds, opts)? {
         let bytes = std::fs::read(&trial.file).map_err(|e| Error::io(&trial.file, e))?;
-        for &plane in planes {
+        for &plane in planes.iter().filter(|p| opts.planes.as_ref().is_none_or(|v| v.contains(p))) {
             let mut template = template_for(opts.template.as_ref(), plane);
             if opts.settings.scale_by_subject {
                 let (Some(mass_kg), Some(height_cm)) = (trial.subject.mass_kg, trial.subject.height_cm) else {

@@ -725,6 +725,7 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
             force: false,
             shard: None,
             merge: false,
+            planes: None,
         };
         let all = fit_dataset(ds, &run, obs)?;
         fits_by_plane = ds.maneuver.planes().iter().map(|&p| all.iter().filter(|f| f.record.plane == p).cloned().collect()).collect();

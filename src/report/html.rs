@@ -213,6 +213,7 @@ fn load_or_fit(ds: &Dataset, opts: &ReportOptions, obs: &dyn Observer) -> Result
             force: false,
             shard: None,
             merge: false,
+            planes: None,
         };
         fits = fit_dataset(ds, &run, obs)?;
     }

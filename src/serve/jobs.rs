@@ -212,6 +212,7 @@ impl FitQueue {
             force: true,
             shard: None,
             merge: false,
+            planes: None,
         };
         let jobs = fit::jobs(&ds, &opts).map_err(|e| ProtoError::new("bad_dataset", e.to_string()).field("settings"))?;
         let name = ds.dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
