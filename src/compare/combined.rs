@@ -92,9 +92,10 @@ pub struct CombinedComparison {
     pub steps: Vec<(String, f64, usize, bool)>,
     /// The chosen structure.
     pub chosen: String,
-    /// The total BIC of the selected 2.5D structure minus the planes-apart fit's, on their
-    /// common effective samples (the final choice: the 2.5D structure when negative); `None`
-    /// for a shard.
+    /// The total BIC of the selected 2.5D structure minus the bare planes-apart fit's, on the
+    /// finalists' common effective samples (the final choice is the finalist with the lowest
+    /// total: the 2.5D structure, the planes-apart fit and, with mechanisms, the planes-apart fit
+    /// with them); `None` for a shard.
     #[serde(default)]
     pub final_delta_bic_vs_planes_apart: Option<f64>,
     /// The total BIC of the selected 2.5D structure minus that of the planes-apart fit with the
