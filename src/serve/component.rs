@@ -219,6 +219,13 @@ impl TimingState {
     }
 }
 
+/// How far back a stepping occupant keeps its samples and delay records, s: a `delayed`
+/// feedforward looks `Tr` back (the longest `Tr` of a model with one per plane), the neural
+/// delay `d` (and the knots `sample + d`), with half a second to spare.
+pub(super) fn occupant_keep_s(tr_s: f64, delay_s: f64) -> f64 {
+    tr_s + delay_s + 0.5
+}
+
 /// The acceleration history: committed samples, then possibly one pending sample at the end.
 #[derive(Debug, Clone)]
 pub(super) struct History {

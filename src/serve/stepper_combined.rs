@@ -28,8 +28,8 @@
 //! time, the interval split at each plane's gain switch it crosses).
 
 use super::component::{
-    check_time_after, joint_torques_of, occupant_sim_options, Accel, ControlOutput, OccupantState, Side, StepOptions, SteppingController, SteppingOccupant,
-    Timing, TimingState,
+    check_time_after, joint_torques_of, occupant_keep_s, occupant_sim_options, Accel, ControlOutput, OccupantState, Side, StepOptions, SteppingController,
+    SteppingOccupant, Timing, TimingState,
 };
 use super::stepper_ext::{torques_at, Lags, Received};
 use crate::control::combined::Controller25;
@@ -117,13 +117,6 @@ impl LoadsHistory {
     }
 }
 
-/// How far back a stepping occupant keeps the loads and its delay records, s: a `delayed`
-/// feedforward looks `Tr` back, the neural delay `d` (and the knots `sample + d`), with half a
-/// second to spare.
-fn occupant_keep_s(tr: [f64; 2], delay_s: f64) -> f64 {
-    tr[0].max(tr[1]) + delay_s + 0.5
-}
-
 /// What the onset detector of combined.md is fed: `max(|a_x|, |a_y|)`.
 fn onset_signal(a: Accel) -> f64 {
     a.x_mps2.abs().max(a.y_mps2.abs())
@@ -175,7 +168,7 @@ impl<const Q: usize> Occupant25<Q> {
         let tr = model.controller.reaction_time_s.per_plane();
         let ctl = prep.ctl.clone();
         Occupant25 {
-            hist: LoadsHistory::new(occupant_keep_s(tr, ctl.delay_s)),
+            hist: LoadsHistory::new(occupant_keep_s(tr[0].max(tr[1]), ctl.delay_s)),
             prep,
             ctl,
             columns: model.angle_columns(),

@@ -29,7 +29,8 @@
 //! and belt switches), and an advance integrates its own interval only.
 
 use super::component::{
-    advance_history, check_time, joint_torques, Accel, ControlOutput, History, OccupantState, Side, SteppingController, SteppingOccupant, Timing, TimingState,
+    advance_history, check_time, joint_torques, occupant_keep_s, Accel, ControlOutput, History, OccupantState, Side, SteppingController, SteppingOccupant,
+    Timing, TimingState,
 };
 use crate::control::muscles::Muscles;
 use crate::control::Schedule;
@@ -409,9 +410,7 @@ impl<const N: usize> OccupantExt<N> {
         let mus = muscles_for::<N>(model);
         OccupantExt {
             body: Body::new(model),
-            // A `delayed` feedforward looks `Tr` back, the neural delay `d` (and the knots
-            // `sample + d`); half a second to spare.
-            hist: History::new(tr + mus.delay_s + 0.5),
+            hist: History::new(occupant_keep_s(tr, mus.delay_s)),
             mus,
             plane: model.plane,
             columns: model.angle_columns(),
