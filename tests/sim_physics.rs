@@ -285,7 +285,10 @@ proptest! {
         p1 in -0.5f64..0.5, p2 in -0.5f64..0.5, w1 in -3.0f64..3.0, w2 in -3.0f64..3.0, grav in 0.0f64..10.0,
     ) {
         let c = Chain::<2>::new(&[(m1, l1, f1 * l1, j1), (m2, l2, f2 * l2, j2)], grav);
-        let drift = passive_energy_drift(&c, SVector::<f64, 2>::new(p1, p2), SVector::<f64, 2>::new(w1, w2), 0.5, 5e-4);
+        // The step resolves the fastest chain of the range (a head of 0.001 kg m^2 with its
+        // mass far out): at 5e-4 s one such chain drifted 1.4e-5 (a CI run); RK4's energy error
+        // goes as h^4, 625 times smaller at 1e-4 s (2,000 random chains: all below 1e-6).
+        let drift = passive_energy_drift(&c, SVector::<f64, 2>::new(p1, p2), SVector::<f64, 2>::new(w1, w2), 0.5, 1e-4);
         prop_assert!(drift < 1e-6, "drift {}", drift);
     }
 }
