@@ -366,3 +366,73 @@ fn the_fused_kernels_equal_the_terms_one_by_one() {
     fused_equals_term_by_term::<4>(&CombinedFile::example_model(), 7);
     fused_equals_term_by_term::<6>(&three_segments_every_block(), 11);
 }
+
+/// One model's run in both builds of the 2.5D integrator (portable; AVX2 where the CPU has it),
+/// gains scaled by `scale`, reaction times `tr`: the same numbers bit for bit, belt force too.
+fn both_builds_agree<const Q: usize>(m: &CombinedFile, scale: f64, tr: [f64; 2], l: &Loads) -> bool {
+    use occufit::sim::combined::CombinedPrepared;
+    let prep = CombinedPrepared::<Q>::new(m);
+    let g = &m.controller.gains;
+    let sc = |v: &[occufit::modelfile::Gains]| {
+        v.iter().map(|x| occufit::modelfile::Gains { kp_high: x.kp_high * scale, kd_high: x.kd_high * scale, ..*x }).collect::<Vec<_>>()
+    };
+    let sch = prep.schedule(&sc(&g.sagittal), &sc(&g.lateral), 0.1, tr);
+    let t = &l.x.time_s;
+    let run = |portable: bool| {
+        let opts = SimOptions { portable_code: portable, ..SimOptions::default() };
+        let mut q = vec![SVector::<f64, Q>::zeros(); t.len()];
+        let mut f = vec![0.0; t.len()];
+        prep.run(&sch, l, t, &opts, &mut q, m.belt.is_some().then_some(&mut f[..]));
+        (q, f)
+    };
+    let ((qa, fa), (qp, fp)) = (run(false), run(true));
+    let bits = |v: &[SVector<f64, Q>]| v.iter().flat_map(|x| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>()).collect::<Vec<_>>();
+    bits(&qa) == bits(&qp) && fa.iter().map(|x| x.to_bits()).eq(fp.iter().map(|x| x.to_bits()))
+}
+
+/// The 2.5D integrator's AVX2 build (taken where the CPU has it) gives the portable build's
+/// numbers bit for bit: every reference case's model (both internal models, every block, N = 2
+/// and 3) and the three-segment body with a wall on every segment, under random pulses (noisy
+/// or not), gains and reaction times. Exact equality is the claim (LLVM neither reassociates nor
+/// contracts floating-point operations), so no tolerance. On a CPU without AVX2 both runs take the
+/// portable build and the test holds trivially; this machine and the CI's have AVX2.
+#[test]
+fn the_avx2_build_gives_the_portable_numbers_bit_for_bit() {
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+    let mut models: Vec<CombinedFile> = std::fs::read_dir(fixtures())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.join("model.json").exists())
+        .map(|p| combined(&p.join("model.json")))
+        .collect();
+    models.sort_by_key(|m| serde_json::to_string(m).unwrap());
+    models.push(three_segments_every_block());
+    let n = models.len();
+    let mut runner =
+        TestRunner::new_with_rng(Config { cases: 48, failure_persistence: None, ..Config::default() }, TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]));
+    let strategy = (0..n, 0.3f64..1.5, 0.3f64..1.5, 0.0f64..0.08, any::<u64>(), 0.5f64..1.5, 0.05f64..0.2, 0.05f64..0.2);
+    runner
+        .run(&strategy, |(i, kx, ky, noise, seed, scale, tr_s, tr_lat_s)| {
+            let base = loads(kx, ky);
+            let mut s = seed | 1;
+            let mut rnd = move || {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            };
+            let ax: Vec<f64> = base.x.a_h_mps2.iter().map(|v| v + noise * G0_MPS2 * rnd()).collect();
+            let ay: Vec<f64> = base.y.a_h_mps2.iter().map(|v| v + noise * G0_MPS2 * rnd()).collect();
+            let l = Loads::new(base.x.time_s.clone(), ax, ay).unwrap();
+            let m = &models[i];
+            let same = match m.segments.len() {
+                2 => both_builds_agree::<4>(m, scale, [tr_s, tr_lat_s], &l),
+                3 => both_builds_agree::<6>(m, scale, [tr_s, tr_lat_s], &l),
+                k => panic!("{k} segments"),
+            };
+            prop_assert!(same, "model {i} ({} segments): the builds differ", m.segments.len());
+            Ok(())
+        })
+        .unwrap();
+}

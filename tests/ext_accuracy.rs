@@ -80,7 +80,9 @@ fn every_fixture_matches_the_reference() {
     for c in &cases {
         let tr = simulate(&c.model, &c.pulse, &c.time_s, &SimOptions::default()).unwrap();
         let (a, b) = errors(c, &tr);
-        let fine = simulate(&c.model, &c.pulse, &c.time_s, &SimOptions { max_step_s: 5e-5, allow_fast_path: false, max_switches: None }).unwrap();
+        let fine =
+            simulate(&c.model, &c.pulse, &c.time_s, &SimOptions { max_step_s: 5e-5, allow_fast_path: false, max_switches: None, ..SimOptions::default() })
+                .unwrap();
         let (af, bf) = errors(c, &fine);
         eprintln!("{:28} default: {a:.2e} deg, belt {:.3} %   0.05 ms: {af:.2e} deg, belt {:.4} %", c.name, 100.0 * b, 100.0 * bf);
         worst = (worst.0.max(a), worst.1.max(b));

@@ -11,7 +11,7 @@ use occufit::sim::{simulate, SimOptions};
 const TOL_DEG: f64 = 0.01;
 
 fn reference(m: &ModelFile, p: &occufit::signal::Pulse, times: &[f64]) -> Vec<Vec<f64>> {
-    let opts = SimOptions { max_step_s: 1e-5, allow_fast_path: false, max_switches: None };
+    let opts = SimOptions { max_step_s: 1e-5, allow_fast_path: false, max_switches: None, ..SimOptions::default() };
     simulate(m, p, times, &opts).unwrap().angles_deg
 }
 

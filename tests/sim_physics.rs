@@ -12,7 +12,7 @@ use occufit::sim::{run_general_states, simulate, Prepared, SimOptions};
 use proptest::prelude::*;
 
 fn fine() -> SimOptions {
-    SimOptions { max_step_s: 1e-4, allow_fast_path: false, max_switches: None }
+    SimOptions { max_step_s: 1e-4, allow_fast_path: false, max_switches: None, ..SimOptions::default() }
 }
 
 /// Energy drift of a passive chain over `t_end` s, relative to the energy scale `sum |G_j| g + KE0`.
@@ -22,7 +22,7 @@ fn passive_energy_drift<const N: usize>(chain: &Chain<N>, phi0: SVector<f64, N>,
     let pulse = Pulse::new(vec![0.0, t_end], vec![0.0, 0.0]).unwrap();
     let mut phi = vec![SVector::<f64, N>::zeros(); n];
     let mut w = vec![SVector::<f64, N>::zeros(); n];
-    let opts = SimOptions { max_step_s: step, allow_fast_path: false, max_switches: None };
+    let opts = SimOptions { max_step_s: step, allow_fast_path: false, max_switches: None, ..SimOptions::default() };
     run_general_states(chain, &Passive, phi0, w0, &pulse, &times, &opts, &mut phi, Some(&mut w));
     let e0 = chain.energy(&phi0, &w0);
     let scale = chain.g.iter().map(|g| g.abs()).sum::<f64>() * chain.gravity_mps2 + 0.5 * w0.dot(&(chain.mass_matrix(&phi0) * w0)) + 1e-12;
@@ -217,7 +217,7 @@ fn one_and_three_segments_run_and_are_accurate() {
             m.controller.feedforward = ff;
             m.validate(std::path::Path::new("test")).unwrap();
             let a = simulate(&m, &p, &p.time_s, &SimOptions::default()).unwrap();
-            let r = simulate(&m, &p, &p.time_s, &SimOptions { max_step_s: 1e-5, allow_fast_path: false, max_switches: None }).unwrap();
+            let r = simulate(&m, &p, &p.time_s, &SimOptions { max_step_s: 1e-5, allow_fast_path: false, max_switches: None, ..SimOptions::default() }).unwrap();
             assert_eq!(a.angles_deg.len(), n);
             let d = max_abs_diff(&a.angles_deg, &r.angles_deg);
             assert!(d < 0.01, "N={n} {ff:?}: {d}");

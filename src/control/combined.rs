@@ -135,7 +135,7 @@ impl<const Q: usize> Controller25<Q> {
 
     /// Generalised command torques for the sensed state `(q, w)` (sines and cosines `tr`) at
     /// time `t` with the perceived disturbance `a_hat`.
-    #[inline]
+    #[inline(always)]
     pub fn command(&self, t: f64, tr: &Trig25<Q>, q: &SVector<f64, Q>, w: &SVector<f64, Q>, a_hat: [f64; 2]) -> SVector<f64, Q> {
         let v = self.demand(t, q, w);
         let ch = &self.internal;

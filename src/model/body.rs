@@ -137,7 +137,7 @@ impl<const N: usize> TrigCache<N> {
     /// `|phi - cached| <= 0.05` (error below 1e-17), else by libm (and cached). A refreshed entry
     /// goes through the series with a zero difference, which returns it exactly, so that the
     /// series runs branch-free over every entry.
-    #[inline]
+    #[inline(always)]
     pub fn get(&mut self, phi: &SVector<f64, N>) -> Trig<N> {
         let mut d = [0.0f64; N];
         let mut near = true;

@@ -230,7 +230,7 @@ impl<const Q: usize> Chain25<Q> {
     /// `U_qi . (gamma_i f - sum_j mu_ij A_j)` minus the rotational velocity terms, so the bias
     /// and the field share one dot product per row ([`Chain25::mass_matrix`],
     /// [`Chain25::bias`] and [`Chain25::field_of`] are the same terms one by one).
-    #[inline]
+    #[inline(always)]
     pub fn mass_and_rhs(&self, tr: &Trig25<Q>, ax: &[Axes; Q], w: &SVector<f64, Q>, f: [f64; 3]) -> (SMatrix<f64, Q, Q>, SVector<f64, Q>) {
         let n = Q / 2;
         let acc = velocity_accelerations(tr, w);
@@ -272,7 +272,7 @@ impl<const Q: usize> Chain25<Q> {
     /// `M(q) v + b(q, q') - Q_field(q, f)`: the computed-torque command of this chain as its
     /// internal model, in one pass (row `q_i`: `U_qi . (sum_j mu_ij u''_j - gamma_i f)` plus the
     /// rotational terms, `u''_j` the axes' accelerations at `q'' = v`), without forming `M`.
-    #[inline]
+    #[inline(always)]
     pub fn inverse_dynamics(&self, tr: &Trig25<Q>, ax: &[Axes; Q], w: &SVector<f64, Q>, v: &SVector<f64, Q>, f: [f64; 3]) -> SVector<f64, Q> {
         let n = Q / 2;
         let mut acc = velocity_accelerations(tr, w);
@@ -502,7 +502,7 @@ impl<const Q: usize> Body25<Q> {
     }
 
     /// [`Body25::switching`] with the axes `ax` of `tr` at hand.
-    #[inline]
+    #[inline(always)]
     pub fn switching_ax(&self, i: usize, t: f64, tr: &Trig25<Q>, ax: &[Axes; Q], w: &SVector<f64, Q>) -> f64 {
         if i < self.walls.len() {
             let wl = &self.walls[i];
@@ -628,7 +628,7 @@ impl<const Q: usize> Body25<Q> {
     }
 
     /// The blocks' generalised forces with the axes `ax` of `tr` at hand.
-    #[inline]
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn generalised_ax(&self, t: f64, tr: &Trig25<Q>, ax: &[Axes; Q], q: &SVector<f64, Q>, w: &SVector<f64, Q>, modes: u64, g: &mut SVector<f64, Q>) {
         self.add_springs(q, w, g);
@@ -688,7 +688,7 @@ impl<const Q: usize> Body25<Q> {
     }
 
     /// `q''` for generalised torques `e` in `modes`, under `a = (a_x, a_y)`.
-    #[inline]
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub fn acceleration(
         &self,
@@ -736,7 +736,7 @@ impl<const Q: usize> Body25<Q> {
     /// `M(q)^-1 Q_a`: the accelerations of the vehicle load `(a_x, a_y)` alone (no gravity,
     /// bias, control or block), the part of the closed loop a perfect computed-torque
     /// controller leaves uncompensated before it perceives the load.
-    #[inline]
+    #[inline(always)]
     pub fn load_response(&self, tr: &Trig25<Q>, a_x: f64, a_y: f64) -> SVector<f64, Q> {
         let n = self.n();
         let ax = all_axes(tr, n);
@@ -760,7 +760,7 @@ impl<const Q: usize> Body25<Q> {
 /// Solve `m x = r` for a symmetric positive definite `m`: an in-place `L D L^T` factorisation
 /// (no square roots; one division per column), Gaussian elimination where rounding makes a pivot
 /// non-positive (the mass matrix is SPD).
-#[inline]
+#[inline(always)]
 pub fn solve<const Q: usize>(m: SMatrix<f64, Q, Q>, r: SVector<f64, Q>) -> SVector<f64, Q> {
     // l[(i, k)], i > k: the unit lower factor; dinv[j] = 1 / D_j.
     let mut l = m;

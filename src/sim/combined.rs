@@ -12,7 +12,12 @@
 //! - the delayed sensed state is the third-order continuous extension of the stored steps;
 //! - the fast path ([`CombinedPrepared::closed_form`]): with the `coupled` internal model equal
 //!   to the plant, `perceived` feedforward and no block, the closed loop after the later `tp` is
-//!   `q'' = v_high`, decoupled, and is evaluated in closed form at the output times.
+//!   `q'' = v_high`, decoupled, and is evaluated in closed form at the output times;
+//! - two builds of the batch run's call tree (`integrate`): portable, and AVX2 where the CPU has
+//!   it (about 1.25x faster with every block). The hot functions are `#[inline(always)]` so that
+//!   they are compiled into each. The builds give the same numbers bit for bit: Rust lets LLVM
+//!   neither reassociate nor contract floating-point operations, and `fma` is not enabled, so the
+//!   wider vectors change the speed alone (`tests/sim_dispatch.rs`; `SimOptions::portable_code`).
 
 use crate::control::combined::{Controller25, Schedule25};
 use crate::error::{Error, Result};
@@ -76,7 +81,7 @@ impl<const Q: usize> Rhs<'_, Q> {
         r[c].at(th)
     }
 
-    #[inline]
+    #[inline(always)]
     fn command_at(&mut self, t: f64, a: [f64; 2], tr: &Trig25<Q>, y: &Y<Q>) -> SVector<f64, Q> {
         let a_hat = self.ctl.perceived(t, a, self.loads);
         if self.ctl.delay_s > 0.0 {
@@ -94,7 +99,7 @@ impl<const Q: usize> Rhs<'_, Q> {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn eval(&mut self, t: f64, a: [f64; 2], y: &Y<Q>, modes: u64) -> Y<Q> {
         let tr = trig_of(&mut self.trig, &y.q);
         if self.perfect {
@@ -219,7 +224,7 @@ impl<'a, const Q: usize> Rhs<'a, Q> {
 /// says), calling `reached(b, &y)` at every knot `b` reached (those skipped at rest included).
 /// Returns `false` when the run gave up (more than `opts.max_switches` switches: `q` is NaN) or
 /// diverged. The one stepping loop of both the batch run and the stepper.
-#[inline]
+#[inline(always)]
 fn walk<const Q: usize>(
     rhs: &mut Rhs<'_, Q>,
     stat: &[f64],
@@ -359,8 +364,45 @@ fn walk<const Q: usize>(
 /// Integrate from rest at the first sample up to `t_stop` (the last output time when `None`):
 /// the coordinates (and rates, tension) at `out_times` up to it. Returns the final state and
 /// whether the run finished (it gives up, writing NaN, after `opts.max_switches` switches).
+/// Compiled for AVX2 too, taken where the CPU has it (the module header).
 #[allow(clippy::too_many_arguments)]
+#[allow(unsafe_code)]
 fn integrate<const Q: usize>(
+    body: &Body25<Q>,
+    ctl: &Controller25<Q>,
+    loads: &Loads,
+    out_times: &[f64],
+    t_stop: Option<f64>,
+    opts: &SimOptions,
+    perfect: bool,
+    out: &mut Out25<'_, Q>,
+) -> (SVector<f64, Q>, SVector<f64, Q>, bool) {
+    #[cfg(target_arch = "x86_64")]
+    if !opts.portable_code && std::arch::is_x86_feature_detected!("avx2") {
+        #[target_feature(enable = "avx2")]
+        #[allow(clippy::too_many_arguments)]
+        fn avx2<const Q: usize>(
+            body: &Body25<Q>,
+            ctl: &Controller25<Q>,
+            loads: &Loads,
+            out_times: &[f64],
+            t_stop: Option<f64>,
+            opts: &SimOptions,
+            perfect: bool,
+            out: &mut Out25<'_, Q>,
+        ) -> (SVector<f64, Q>, SVector<f64, Q>, bool) {
+            integrate_here(body, ctl, loads, out_times, t_stop, opts, perfect, out)
+        }
+        // SAFETY: the CPU has AVX2 (checked just above), the one feature `avx2` assumes.
+        return unsafe { avx2(body, ctl, loads, out_times, t_stop, opts, perfect, out) };
+    }
+    integrate_here(body, ctl, loads, out_times, t_stop, opts, perfect, out)
+}
+
+/// [`integrate`], inlined into both builds.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn integrate_here<const Q: usize>(
     body: &Body25<Q>,
     ctl: &Controller25<Q>,
     loads: &Loads,
@@ -400,9 +442,16 @@ fn integrate<const Q: usize>(
 }
 
 /// One RK4 step of length `hh` from `ta`; the last stage is evaluated at `tb_eval`.
-#[inline]
+#[inline(always)]
 fn step<const Q: usize>(rhs: &mut Rhs<'_, Q>, a: &impl Fn(f64) -> [f64; 2], y: &Y<Q>, ta: f64, hh: f64, tb_eval: f64, modes: u64) -> (Y<Q>, [Y<Q>; 4]) {
-    rk4::step(|t, y| rhs.eval(t, a(t), y, modes), y, ta, hh, tb_eval)
+    rk4::step(
+        #[inline(always)]
+        |t, y| rhs.eval(t, a(t), y, modes),
+        y,
+        ta,
+        hh,
+        tb_eval,
+    )
 }
 
 /// The fraction of the step at which element `i`'s switching function leaves its mode's side

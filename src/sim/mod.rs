@@ -41,6 +41,10 @@ pub struct SimOptions {
     /// a run as an error; the fit sets its own `MAX_SWITCHES` (400), so that a candidate that
     /// chatters costs the most instead of minutes; `None` never gives up.
     pub max_switches: Option<u32>,
+    /// Run the portable build of the 2.5D integrator even where the CPU has AVX2 (`combined`
+    /// runs take an AVX2 build of their call tree where the CPU has it): the results are the
+    /// same bit for bit; this is for the tests that show it, and for timing both.
+    pub portable_code: bool,
 }
 
 /// Located contact/belt switches after which a run gives up by default: ten thousand in one
@@ -55,7 +59,7 @@ pub const DEFAULT_MAX_STEP_S: f64 = 0.01;
 
 impl Default for SimOptions {
     fn default() -> Self {
-        SimOptions { max_step_s: DEFAULT_MAX_STEP_S, allow_fast_path: true, max_switches: Some(DEFAULT_MAX_SWITCHES) }
+        SimOptions { max_step_s: DEFAULT_MAX_STEP_S, allow_fast_path: true, max_switches: Some(DEFAULT_MAX_SWITCHES), portable_code: false }
     }
 }
 

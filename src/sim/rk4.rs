@@ -124,14 +124,21 @@ impl<const N: usize> Records<N> {
 
 /// One RK4 step of length `hh` from `(ta, y)` of `y' = f(t, y)`; the last stage is evaluated at
 /// `tb_eval` (the step's end, or just before it where the right-hand side jumps there).
-#[inline]
+#[inline(always)]
 pub(crate) fn step<const N: usize>(mut f: impl FnMut(f64, &Y<N>) -> Y<N>, y: &Y<N>, ta: f64, hh: f64, tb_eval: f64) -> (Y<N>, [Y<N>; 4]) {
+    // One call site of `f` (a loop over the stages), so that the right-hand side is inlined
+    // once, into whichever build (portable, AVX2) runs the step.
     let tm = ta + 0.5 * hh;
-    let k1 = f(ta, y);
-    let k2 = f(tm, &y.axpy(&k1, 0.5 * hh));
-    let k3 = f(tm, &y.axpy(&k2, 0.5 * hh));
-    let k4 = f(tb_eval, &y.axpy(&k3, hh));
-    let k = [k1, k2, k3, k4];
+    let times = [ta, tm, tm, tb_eval];
+    let fractions = [0.5 * hh, 0.5 * hh, hh];
+    let mut k = [*y; 4];
+    let mut ys = *y;
+    for i in 0..4 {
+        k[i] = f(times[i], &ys);
+        if i < 3 {
+            ys = y.axpy(&k[i], fractions[i]);
+        }
+    }
     (y.rk4(&k, hh), k)
 }
 
