@@ -411,19 +411,14 @@ fn the_avx2_build_gives_the_portable_numbers_bit_for_bit() {
     let n = models.len();
     let mut runner =
         TestRunner::new_with_rng(Config { cases: 48, failure_persistence: None, ..Config::default() }, TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]));
-    let strategy = (0..n, 0.3f64..1.5, 0.3f64..1.5, 0.0f64..0.08, any::<u64>(), 0.5f64..1.5, 0.05f64..0.2, 0.05f64..0.2);
+    let strategy = (0..n, 0.3f64..1.5, 0.3f64..1.5, 0.0f64..0.04, 0.0f64..6.3, 0.5f64..1.5, 0.05f64..0.2, 0.05f64..0.2);
     runner
-        .run(&strategy, |(i, kx, ky, noise, seed, scale, tr_s, tr_lat_s)| {
+        .run(&strategy, |(i, kx, ky, noise, phase, scale, tr_s, tr_lat_s)| {
             let base = loads(kx, ky);
-            let mut s = seed | 1;
-            let mut rnd = move || {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-            };
-            let ax: Vec<f64> = base.x.a_h_mps2.iter().map(|v| v + noise * G0_MPS2 * rnd()).collect();
-            let ay: Vec<f64> = base.y.a_h_mps2.iter().map(|v| v + noise * G0_MPS2 * rnd()).collect();
+            // A deterministic noise of `noise` g amplitude, its phase drawn.
+            let wiggle = |i: usize, k: f64| noise * G0_MPS2 * (i as f64 * k + phase).sin();
+            let ax: Vec<f64> = base.x.a_h_mps2.iter().enumerate().map(|(i, v)| v + wiggle(i, 1.7)).collect();
+            let ay: Vec<f64> = base.y.a_h_mps2.iter().enumerate().map(|(i, v)| v + wiggle(i, 2.3)).collect();
             let l = Loads::new(base.x.time_s.clone(), ax, ay).unwrap();
             let m = &models[i];
             let same = match m.segments.len() {

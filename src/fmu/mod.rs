@@ -4,8 +4,8 @@
 //! `binaries/linux64/<modelIdentifier>.so` (this crate's own cdylib, `liboccufit.so`, copied:
 //! [`find_library`] says where it is looked for), `resources/model.json` (the model file) and
 //! `resources/occufit.json` (the kind and the GUID). The FMI functions themselves are in
-//! [`capi`], the crate's `unsafe` code (but for the call of the 2.5D integrator's AVX2
-//! build in `sim::combined`); they run the same stepping
+//! [`capi`], the crate's `unsafe` code (but for the one call of an AVX2 build in
+//! `sim::dispatch`); they run the same stepping
 //! components as `occufit serve` ([`crate::serve::stepper`]).
 //!
 //! Variables (value references in this order):

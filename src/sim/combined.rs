@@ -14,10 +14,9 @@
 //!   to the plant, `perceived` feedforward and no block, the closed loop after the later `tp` is
 //!   `q'' = v_high`, decoupled, and is evaluated in closed form at the output times;
 //! - two builds of the batch run's call tree (`integrate`): portable, and AVX2 where the CPU has
-//!   it (about 1.25x faster with every block). The hot functions are `#[inline(always)]` so that
-//!   they are compiled into each. The builds give the same numbers bit for bit: Rust lets LLVM
-//!   neither reassociate nor contract floating-point operations, and `fma` is not enabled, so the
-//!   wider vectors change the speed alone (`tests/sim_dispatch.rs`; `SimOptions::portable_code`).
+//!   it ([`crate::sim::dispatch`]; about 1.25x faster with every block). The hot functions are
+//!   `#[inline(always)]` so that they are compiled into each; the builds give the same numbers
+//!   bit for bit (`tests/combined.rs`; `SimOptions::portable_code` forces the portable one).
 
 use crate::control::combined::{Controller25, Schedule25};
 use crate::error::{Error, Result};
@@ -131,37 +130,58 @@ fn step_bound<const Q: usize>(ctl: &Controller25<Q>, opts: &SimOptions) -> f64 {
 /// pulse's sample times, the output times, both `tp`, the delayed feedforward's kinks, the
 /// retraction table's times and, with a delay `d`, the sample times, `t_start` and both `tp`
 /// `+ d`. A batch run takes `(t_start, t_end]`; the stepper the window of one advance.
-fn knots<const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &Loads, t0: f64, out_times: &[f64], lo: f64, hi: f64) -> Vec<f64> {
+fn knots<'r, const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &'r Loads, t0: f64, out_times: &'r [f64], lo: f64, hi: f64) -> Vec<f64> {
     let s = &ctl.schedule;
     let top = hi + 1e-12;
-    // The part of an ascending list that, shifted by `sh`, lies in (lo, top].
-    let window = |v: &[f64], sh: f64| (v.partition_point(|&t| t + sh <= lo), v.partition_point(|&t| t + sh <= top));
     let ts = &loads.x.time_s;
-    let (a, b) = window(ts, 0.0);
-    let mut k: Vec<f64> = ts[a..b].to_vec();
-    let (a, b) = window(out_times, 0.0);
-    k.extend_from_slice(&out_times[a..b]);
-    k.extend(s.tp_s);
+    let after = lo.max(t0);
+    let d = ctl.delay_s;
+    let mut few: Vec<f64> = s.tp_s.to_vec();
+    if let Some(b) = &body.belt {
+        few.extend(b.table.iter().map(|p| p[0]));
+    }
+    if d > 0.0 {
+        few.extend([t0].iter().chain(&s.tp_s).map(|t| t + d));
+    }
+    few.retain(|&t| t > after && t <= top);
+    few.sort_by(|a, b| a.total_cmp(b));
+    // The ascending runs, each the range of an ascending list shifted by a constant that lies in
+    // `(after, top]` (an index range: `x + sh` is monotone in `x`), and the few single knots,
+    // merged in one pass (building their union and sorting it was a twentieth of a run with
+    // every block).
+    let part = |v: &'r [f64], sh: f64, after: f64| {
+        let b = v.partition_point(|&t| t + sh <= top);
+        (&v[v.partition_point(|&t| t + sh <= after).min(b)..b], sh)
+    };
+    let mut runs: Vec<(&[f64], f64)> = Vec::with_capacity(6);
+    runs.push(part(ts, 0.0, after));
+    if out_times != ts.as_slice() {
+        runs.push(part(out_times, 0.0, after));
+    }
     if s.feedforward == crate::modelfile::Feedforward::Delayed {
         for p in 0..2 {
-            let tr = s.reaction_time_s[p];
-            let (a, b) = window(ts, tr);
-            k.extend(ts[a..b].iter().map(|t| t + tr).filter(|&t| t > s.tp_s[p]));
+            runs.push(part(ts, s.reaction_time_s[p], after.max(s.tp_s[p])));
         }
     }
-    if let Some(b) = &body.belt {
-        k.extend(b.table.iter().map(|p| p[0]));
-    }
-    let d = ctl.delay_s;
     if d > 0.0 {
-        let (a, b) = window(ts, d);
-        k.extend(ts[a..b].iter().map(|t| t + d));
-        k.extend([t0].iter().chain(&s.tp_s).map(|t| t + d));
+        runs.push(part(ts, d, after));
     }
-    k.retain(|&t| t > t0 && t > lo && t <= top);
-    k.sort_by(|a, b| a.total_cmp(b));
-    let mut out: Vec<f64> = Vec::with_capacity(k.len());
-    for t in k {
+    runs.push((&few, 0.0));
+    let mut idx = [0usize; 6];
+    let mut out: Vec<f64> = Vec::with_capacity(runs.iter().map(|r| r.0.len()).sum());
+    loop {
+        // The smallest head (in `total_cmp` order: the order the sort gave).
+        let mut best: Option<(usize, f64)> = None;
+        for (r, (v, sh)) in runs.iter().enumerate() {
+            if let Some(&x) = v.get(idx[r]) {
+                let t = x + sh;
+                if best.is_none_or(|(_, b)| t.total_cmp(&b).is_lt()) {
+                    best = Some((r, t));
+                }
+            }
+        }
+        let Some((r, t)) = best else { break };
+        idx[r] += 1;
         match out.last() {
             Some(&l) if t - l <= 1e-12 => {
                 // Keep the exact switching times (tp) where two knots merge.
@@ -364,9 +384,8 @@ fn walk<const Q: usize>(
 /// Integrate from rest at the first sample up to `t_stop` (the last output time when `None`):
 /// the coordinates (and rates, tension) at `out_times` up to it. Returns the final state and
 /// whether the run finished (it gives up, writing NaN, after `opts.max_switches` switches).
-/// Compiled for AVX2 too, taken where the CPU has it (the module header).
+/// Compiled for AVX2 too, taken where the CPU has it ([`crate::sim::dispatch`]).
 #[allow(clippy::too_many_arguments)]
-#[allow(unsafe_code)]
 fn integrate<const Q: usize>(
     body: &Body25<Q>,
     ctl: &Controller25<Q>,
@@ -377,26 +396,11 @@ fn integrate<const Q: usize>(
     perfect: bool,
     out: &mut Out25<'_, Q>,
 ) -> (SVector<f64, Q>, SVector<f64, Q>, bool) {
-    #[cfg(target_arch = "x86_64")]
-    if !opts.portable_code && std::arch::is_x86_feature_detected!("avx2") {
-        #[target_feature(enable = "avx2")]
-        #[allow(clippy::too_many_arguments)]
-        fn avx2<const Q: usize>(
-            body: &Body25<Q>,
-            ctl: &Controller25<Q>,
-            loads: &Loads,
-            out_times: &[f64],
-            t_stop: Option<f64>,
-            opts: &SimOptions,
-            perfect: bool,
-            out: &mut Out25<'_, Q>,
-        ) -> (SVector<f64, Q>, SVector<f64, Q>, bool) {
-            integrate_here(body, ctl, loads, out_times, t_stop, opts, perfect, out)
-        }
-        // SAFETY: the CPU has AVX2 (checked just above), the one feature `avx2` assumes.
-        return unsafe { avx2(body, ctl, loads, out_times, t_stop, opts, perfect, out) };
-    }
-    integrate_here(body, ctl, loads, out_times, t_stop, opts, perfect, out)
+    crate::sim::dispatch::avx2_or_portable(
+        opts.portable_code,
+        #[inline(always)]
+        || integrate_here(body, ctl, loads, out_times, t_stop, opts, perfect, out),
+    )
 }
 
 /// [`integrate`], inlined into both builds.

@@ -24,6 +24,7 @@ pub mod closed_form;
 pub use closed_form::transition;
 
 pub mod combined;
+pub mod dispatch;
 pub mod ext;
 pub mod rk4;
 
