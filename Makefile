@@ -58,8 +58,11 @@ fit: build
 # `make compare`: the same as `make run` (kept for the scripts that call it).
 compare: run
 
+# The property tests draw their cases from a fixed seed, so that a run (CI's included) is
+# reproducible; `make test PROPTEST_RNG_SEED=<another u64>` explores other cases.
+PROPTEST_RNG_SEED ?= 20261223
 test:
-	$(CARGO) test --release --all-targets
+	PROPTEST_RNG_SEED=$(PROPTEST_RNG_SEED) $(CARGO) test --release --all-targets
 
 # The gates CI runs before the tests: formatting, clippy with warnings as errors (missing docs
 # included), and no import circle among the library's modules.
