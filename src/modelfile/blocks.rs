@@ -120,6 +120,7 @@ impl Belt {
 }
 
 /// `r(t)` of a retraction table (validated: pairs with increasing times).
+#[inline(always)]
 pub fn retraction(table: &[Vec<f64>], t: f64) -> f64 {
     match table.len() {
         0 => 0.0,

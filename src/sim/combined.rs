@@ -63,6 +63,7 @@ fn trig_of<const Q: usize>(cache: &mut TrigCache<Q>, q: &SVector<f64, Q>) -> Tri
 
 impl<const Q: usize> Rhs<'_, Q> {
     /// The sensed state at `ts` (the rest posture before the first step).
+    #[inline(always)]
     fn sensed(&mut self, ts: f64) -> (SVector<f64, Q>, SVector<f64, Q>) {
         if self.recs.is_empty() || (ts <= self.recs[0].t && !self.forgot) {
             return (self.q0, SVector::zeros());

@@ -73,7 +73,7 @@ impl<const N: usize> Rec<N> {
     }
 
     /// `(q, q')` at the fraction `th` of the step.
-    #[inline]
+    #[inline(always)]
     pub fn at(&self, th: f64) -> (SVector<f64, N>, SVector<f64, N>) {
         let b = dense_weights(th);
         let mut p = self.q;
