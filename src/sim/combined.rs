@@ -168,7 +168,7 @@ fn knots<'r, const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &'r
         runs.push(part(ts, d, after));
     }
     runs.push((&few, 0.0));
-    let mut idx = [0usize; 6];
+    let mut idx = vec![0usize; runs.len()];
     let mut out: Vec<f64> = Vec::with_capacity(runs.iter().map(|r| r.0.len()).sum());
     loop {
         // The smallest head (in `total_cmp` order: the order the sort gave).
@@ -400,50 +400,36 @@ fn integrate<const Q: usize>(
     crate::sim::dispatch::avx2_or_portable(
         opts.portable_code,
         #[inline(always)]
-        || integrate_here(body, ctl, loads, out_times, t_stop, opts, perfect, out),
+        || {
+            let t_start = loads.t_start();
+            let t_end = t_stop.unwrap_or_else(|| out_times.last().copied().unwrap_or(t_start)).max(t_start);
+            let stat = knots(body, ctl, loads, t_start, out_times, t_start, t_end);
+            let mut rhs = Rhs::new(body, ctl, loads, perfect);
+            let mut w = walk_at_start(body, ctl, loads);
+            let mut oi = 0;
+            let mut record = |b: f64, y: &Y<Q>| {
+                while oi < out_times.len() && out_times[oi] <= b + 1e-12 {
+                    out.q[oi] = y.q;
+                    if let Some(w) = out.w.as_deref_mut() {
+                        w[oi] = y.w;
+                    }
+                    if let Some(tt) = out.tension_n.as_deref_mut() {
+                        tt[oi] = body.belt_tension(out_times[oi].max(t_start), &y.q, &y.w);
+                    }
+                    oi += 1;
+                }
+            };
+            record(t_start, &w.y);
+            let finished = walk(&mut rhs, &stat, &mut w, t_end, End::OnTime, opts, &mut record);
+            let stop = t_stop.is_some();
+            while oi < out_times.len() && !(stop && out_times[oi] > t_end + 1e-12) {
+                out.q[oi] = if finished { w.y.q } else { SVector::repeat(f64::NAN) };
+                oi += 1;
+            }
+            let q = if finished { w.y.q } else { SVector::repeat(f64::NAN) };
+            (q, w.y.w, finished)
+        },
     )
-}
-
-/// [`integrate`], inlined into both builds.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn integrate_here<const Q: usize>(
-    body: &Body25<Q>,
-    ctl: &Controller25<Q>,
-    loads: &Loads,
-    out_times: &[f64],
-    t_stop: Option<f64>,
-    opts: &SimOptions,
-    perfect: bool,
-    out: &mut Out25<'_, Q>,
-) -> (SVector<f64, Q>, SVector<f64, Q>, bool) {
-    let t_start = loads.t_start();
-    let t_end = t_stop.unwrap_or_else(|| out_times.last().copied().unwrap_or(t_start)).max(t_start);
-    let stat = knots(body, ctl, loads, t_start, out_times, t_start, t_end);
-    let mut rhs = Rhs::new(body, ctl, loads, perfect);
-    let mut w = walk_at_start(body, ctl, loads);
-    let mut oi = 0;
-    let mut record = |b: f64, y: &Y<Q>| {
-        while oi < out_times.len() && out_times[oi] <= b + 1e-12 {
-            out.q[oi] = y.q;
-            if let Some(w) = out.w.as_deref_mut() {
-                w[oi] = y.w;
-            }
-            if let Some(tt) = out.tension_n.as_deref_mut() {
-                tt[oi] = body.belt_tension(out_times[oi].max(t_start), &y.q, &y.w);
-            }
-            oi += 1;
-        }
-    };
-    record(t_start, &w.y);
-    let finished = walk(&mut rhs, &stat, &mut w, t_end, End::OnTime, opts, &mut record);
-    let stop = t_stop.is_some();
-    while oi < out_times.len() && !(stop && out_times[oi] > t_end + 1e-12) {
-        out.q[oi] = if finished { w.y.q } else { SVector::repeat(f64::NAN) };
-        oi += 1;
-    }
-    let q = if finished { w.y.q } else { SVector::repeat(f64::NAN) };
-    (q, w.y.w, finished)
 }
 
 /// One RK4 step of length `hh` from `ta`; the last stage is evaluated at `tb_eval`.

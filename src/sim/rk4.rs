@@ -126,8 +126,9 @@ impl<const N: usize> Records<N> {
 /// `tb_eval` (the step's end, or just before it where the right-hand side jumps there).
 #[inline(always)]
 pub(crate) fn step<const N: usize>(mut f: impl FnMut(f64, &Y<N>) -> Y<N>, y: &Y<N>, ta: f64, hh: f64, tb_eval: f64) -> (Y<N>, [Y<N>; 4]) {
-    // One call site of `f` (a loop over the stages), so that the right-hand side is inlined
-    // once, into whichever build (portable, AVX2) runs the step.
+    // The stages as a loop: one call site of `f`, which keeps the copies of an inlined
+    // right-hand side few (the 2.5D AVX2 build inlines its evaluation; written out as four calls,
+    // the copies doubled and pushed parts of the plant out of that build).
     let tm = ta + 0.5 * hh;
     let times = [ta, tm, tm, tb_eval];
     let fractions = [0.5 * hh, 0.5 * hh, hh];
