@@ -331,6 +331,69 @@ pub struct Spring25 {
     pub c: f64,
 }
 
+/// The passive joints as rows: the coefficients of row `r` (zero without a joint there) and its
+/// rest joint angle `x0` (`q0_r`, or `q0_r - q0_(r-1)` above the base). The torques of all rows
+/// are then a few vector operations.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpringRows<const Q: usize> {
+    /// Linear stiffness per row, N m/rad.
+    pub k: SVector<f64, Q>,
+    /// Cubic stiffness per row, N m/rad^3.
+    pub k3: SVector<f64, Q>,
+    /// Damping per row, N m s/rad.
+    pub c: SVector<f64, Q>,
+    /// Rest joint angle per row, rad.
+    pub x0: SVector<f64, Q>,
+    /// Whether any row has a joint.
+    pub any: bool,
+}
+
+impl<const Q: usize> SpringRows<Q> {
+    fn new(springs: &[Spring25], q0: &SVector<f64, Q>) -> Self {
+        let mut rows = SpringRows { k: SVector::zeros(), k3: SVector::zeros(), c: SVector::zeros(), x0: joint_angles(q0), any: !springs.is_empty() };
+        for sp in springs {
+            rows.k[sp.row] = sp.k;
+            rows.k3[sp.row] = sp.k3;
+            rows.c[sp.row] = sp.c;
+        }
+        rows
+    }
+}
+
+/// Joint angles from coordinates, plane by plane: `q_r` at the base rows (`0`, `n`), `q_r -
+/// q_(r-1)` above.
+#[inline(always)]
+fn joint_angles<const Q: usize>(q: &SVector<f64, Q>) -> SVector<f64, Q> {
+    let n = Q / 2;
+    let mut x = *q;
+    for r in (1..Q).rev() {
+        if r != n {
+            x[r] -= q[r - 1];
+        }
+    }
+    x
+}
+
+/// A switching element's geometry at one posture (a function of `q` alone): its `gap` (a
+/// contact's `nu . P - reach`, the belt's length `L`) and `proj[r] = v . dP/dq_r` (`v` the
+/// contact's direction, the belt's `P - anchor`; zero on the rows that do not move the point).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ElementGeo<const Q: usize> {
+    /// Gap (contact), m, or length (belt), m.
+    pub gap: f64,
+    /// Projections on the coordinate rows.
+    pub proj: [f64; Q],
+}
+
+/// The sines and cosines of a posture and the segments' axes from them.
+#[derive(Debug, Clone, Copy)]
+pub struct Posture<const Q: usize> {
+    /// Sines and cosines.
+    pub tr: Trig25<Q>,
+    /// Axes per row ([`all_axes`]).
+    pub ax: [Axes; Q],
+}
+
 /// A point fixed on a segment: `P = p_(s-1) + d u_s + ox R_s e_x + oy R_s e_y`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Point25 {
@@ -387,6 +450,8 @@ pub struct Body25<const Q: usize> {
     pub q0: SVector<f64, Q>,
     /// Passive joints.
     pub springs: Vec<Spring25>,
+    /// The passive joints row by row (at most one per row: validated), what the kernel uses.
+    pub spring_rows: SpringRows<Q>,
     /// Contacts (elements 0..walls.len()).
     pub walls: Vec<Wall25>,
     /// The belt (element walls.len()).
@@ -424,7 +489,8 @@ impl<const Q: usize> Body25<Q> {
                 springs.push(Spring25 { row, base: k == 0, k: p.stiffness_nm_per_rad, k3: p.cubic_nm_per_rad3, c: p.damping_nms_per_rad });
             }
         }
-        let mut body = Body25 { chain, lengths, q0, springs, walls: Vec::new(), belt: None };
+        let spring_rows = SpringRows::new(&springs, &q0);
+        let mut body = Body25 { chain, lengths, q0, springs, spring_rows, walls: Vec::new(), belt: None };
         let tr0 = Trig25::of(&q0);
         let zero = SVector::<f64, Q>::zeros();
         body.walls = m
@@ -504,20 +570,38 @@ impl<const Q: usize> Body25<Q> {
     /// [`Body25::switching`] with the axes `ax` of `tr` at hand.
     #[inline(always)]
     pub fn switching_ax(&self, i: usize, t: f64, tr: &Trig25<Q>, ax: &[Axes; Q], w: &SVector<f64, Q>) -> f64 {
+        self.switching_of(i, t, &self.element_geo(i, tr, ax), w)
+    }
+
+    /// [`Body25::switching`] from element `i`'s geometry at the posture.
+    #[inline(always)]
+    pub fn switching_of(&self, i: usize, t: f64, geo: &ElementGeo<Q>, w: &SVector<f64, Q>) -> f64 {
+        if i < self.walls.len() {
+            let wl = &self.walls[i];
+            let rate = Self::rate(wl.point.seg, &geo.proj, w);
+            let delta = geo.gap;
+            delta.min(wl.k * delta + wl.c * rate)
+        } else {
+            let b = self.belt.as_ref().expect("element index in range");
+            let l = geo.gap;
+            let rate = Self::rate(b.point.seg, &geo.proj, w);
+            let eps = l - b.rest_m + retraction(&b.table, t);
+            eps.min(b.k * eps + b.c * (rate / l))
+        }
+    }
+
+    /// Element `i`'s geometry at the posture of `tr` (axes `ax`): a function of `q` alone.
+    #[inline(always)]
+    pub fn element_geo(&self, i: usize, tr: &Trig25<Q>, ax: &[Axes; Q]) -> ElementGeo<Q> {
         if i < self.walls.len() {
             let wl = &self.walls[i];
             let (p, cols) = self.point_columns(&wl.point, tr, ax);
-            let (_, rate) = Self::project(wl.point.seg, &wl.nu, &cols, w);
-            let delta = dot(&wl.nu, &p) - wl.reach_m;
-            delta.min(wl.k * delta + wl.c * rate)
+            ElementGeo { gap: dot(&wl.nu, &p) - wl.reach_m, proj: Self::project(wl.point.seg, &wl.nu, &cols) }
         } else {
             let b = self.belt.as_ref().expect("element index in range");
             let (p, cols) = self.point_columns(&b.point, tr, ax);
             let dx = [p[0] - b.anchor[0], p[1] - b.anchor[1], p[2] - b.anchor[2]];
-            let l = dot(&dx, &dx).sqrt();
-            let (_, rate) = Self::project(b.point.seg, &dx, &cols, w);
-            let eps = l - b.rest_m + retraction(&b.table, t);
-            eps.min(b.k * eps + b.c * (rate / l))
+            ElementGeo { gap: dot(&dx, &dx).sqrt(), proj: Self::project(b.point.seg, &dx, &cols) }
         }
     }
 
@@ -580,17 +664,22 @@ impl<const Q: usize> Body25<Q> {
         (p, cols)
     }
 
-    /// Passive-joint torques into `g`.
-    #[inline]
+    /// Passive-joint torques into `g`: `tau_r = -k x - k3 x^3 - c x'` of each row's joint
+    /// angle `x` from rest, acting on row `r` and, above the base, back on row `r - 1`.
+    #[inline(always)]
     fn add_springs(&self, q: &SVector<f64, Q>, w: &SVector<f64, Q>, g: &mut SVector<f64, Q>) {
-        for sp in &self.springs {
-            let r = sp.row;
-            let (th, thd, th0) = if sp.base { (q[r], w[r], self.q0[r]) } else { (q[r] - q[r - 1], w[r] - w[r - 1], self.q0[r] - self.q0[r - 1]) };
-            let x = th - th0;
-            let tau = -sp.k * x - sp.k3 * x * x * x - sp.c * thd;
-            g[r] += tau;
-            if !sp.base {
-                g[r - 1] -= tau;
+        let sp = &self.spring_rows;
+        if !sp.any {
+            return;
+        }
+        let n = Q / 2;
+        let x = joint_angles(q) - sp.x0;
+        let xd = joint_angles(w);
+        let tau = SVector::<f64, Q>::from_fn(|r, _| -sp.k[r] * x[r] - sp.k3[r] * x[r] * x[r] * x[r] - sp.c[r] * xd[r]);
+        *g += tau;
+        for r in 1..Q {
+            if r != n {
+                g[r - 1] -= tau[r];
             }
         }
     }
@@ -609,51 +698,80 @@ impl<const Q: usize> Body25<Q> {
         }
     }
 
-    /// `v . dP/dq_r` for the rows moving a point on segment `seg`, and `v . P'`.
-    #[inline]
-    fn project(seg: usize, v: &[f64; 3], cols: &[[f64; 3]; Q], w: &SVector<f64, Q>) -> ([f64; Q], f64) {
+    /// `v . dP/dq_r` for the rows moving a point on segment `seg` (the others zero).
+    #[inline(always)]
+    fn project(seg: usize, v: &[f64; 3], cols: &[[f64; 3]; Q]) -> [f64; Q] {
         let n = Q / 2;
         let mut proj = [0.0; Q];
-        let mut rate = 0.0;
         for j in 0..n {
             if j > seg {
                 break;
             }
             for r in [j, n + j] {
                 proj[r] = dot(v, &cols[r]);
+            }
+        }
+        proj
+    }
+
+    /// `v . P'` from the projections `proj` of a point on segment `seg` and the rates `w`.
+    #[inline(always)]
+    fn rate(seg: usize, proj: &[f64; Q], w: &SVector<f64, Q>) -> f64 {
+        let n = Q / 2;
+        let mut rate = 0.0;
+        for j in 0..n {
+            if j > seg {
+                break;
+            }
+            for r in [j, n + j] {
                 rate += proj[r] * w[r];
             }
         }
-        (proj, rate)
+        rate
     }
 
-    /// The blocks' generalised forces with the axes `ax` of `tr` at hand.
+    /// The blocks' generalised forces with the axes `ax` of `tr` at hand, and the elements'
+    /// geometry too where `geo` holds it (computed here otherwise).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn generalised_ax(&self, t: f64, tr: &Trig25<Q>, ax: &[Axes; Q], q: &SVector<f64, Q>, w: &SVector<f64, Q>, modes: u64, g: &mut SVector<f64, Q>) {
+    fn generalised_ax(
+        &self,
+        t: f64,
+        tr: &Trig25<Q>,
+        ax: &[Axes; Q],
+        geo: Option<&[ElementGeo<Q>]>,
+        q: &SVector<f64, Q>,
+        w: &SVector<f64, Q>,
+        modes: u64,
+        g: &mut SVector<f64, Q>,
+    ) {
         self.add_springs(q, w, g);
         if modes == 0 {
             return;
         }
+        let geo_of = |i: usize| match geo {
+            Some(v) => v[i],
+            None => self.element_geo(i, tr, ax),
+        };
         for (i, wl) in self.walls.iter().enumerate() {
             if modes & (1 << i) == 0 {
                 continue;
             }
-            let (p, cols) = self.point_columns(&wl.point, tr, ax);
-            let (proj, rate) = Self::project(wl.point.seg, &wl.nu, &cols, w);
-            let f = wl.k * (dot(&wl.nu, &p) - wl.reach_m) + wl.c * rate;
-            Self::push_along(wl.point.seg, &proj, f, g);
+            let e = geo_of(i);
+            let rate = Self::rate(wl.point.seg, &e.proj, w);
+            let f = wl.k * e.gap + wl.c * rate;
+            Self::push_along(wl.point.seg, &e.proj, f, g);
         }
         if let Some(b) = &self.belt {
-            if modes & (1 << self.walls.len()) != 0 {
-                let (p, cols) = self.point_columns(&b.point, tr, ax);
-                let dx = [p[0] - b.anchor[0], p[1] - b.anchor[1], p[2] - b.anchor[2]];
-                let l = dot(&dx, &dx).sqrt();
+            let i = self.walls.len();
+            if modes & (1 << i) != 0 {
+                let e = geo_of(i);
+                let l = e.gap;
                 let inv_l = 1.0 / l;
-                let (proj, rate) = Self::project(b.point.seg, &dx, &cols, w);
+                let rate = Self::rate(b.point.seg, &e.proj, w);
                 let eps = l - b.rest_m + retraction(&b.table, t);
                 let tension = b.k * eps + b.c * rate * inv_l;
-                Self::push_along(b.point.seg, &proj, tension * inv_l, g);
+                Self::push_along(b.point.seg, &e.proj, tension * inv_l, g);
             }
         }
     }
@@ -701,11 +819,30 @@ impl<const Q: usize> Body25<Q> {
         e: &SVector<f64, Q>,
         modes: u64,
     ) -> SVector<f64, Q> {
-        let ax = all_axes(tr, self.n());
-        let (m, mut rhs) = self.chain.mass_and_rhs(tr, &ax, w, [-a_x, -a_y, -self.chain.gravity_mps2]);
+        self.acceleration_at(t, &Posture { tr: *tr, ax: all_axes(tr, self.n()) }, None, q, w, a_x, a_y, e, modes)
+    }
+
+    /// [`Body25::acceleration`] at a posture whose axes are at hand, and the elements'
+    /// geometry too where `geo` holds it (the same numbers, computed once).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub fn acceleration_at(
+        &self,
+        t: f64,
+        pos: &Posture<Q>,
+        geo: Option<&[ElementGeo<Q>]>,
+        q: &SVector<f64, Q>,
+        w: &SVector<f64, Q>,
+        a_x: f64,
+        a_y: f64,
+        e: &SVector<f64, Q>,
+        modes: u64,
+    ) -> SVector<f64, Q> {
+        let (tr, ax) = (&pos.tr, &pos.ax);
+        let (m, mut rhs) = self.chain.mass_and_rhs(tr, ax, w, [-a_x, -a_y, -self.chain.gravity_mps2]);
         rhs += e;
-        if !self.springs.is_empty() || modes != 0 {
-            self.generalised_ax(t, tr, &ax, q, w, modes, &mut rhs);
+        if self.spring_rows.any || modes != 0 {
+            self.generalised_ax(t, tr, ax, geo, q, w, modes, &mut rhs);
         }
         solve(m, rhs)
     }

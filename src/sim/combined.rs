@@ -21,7 +21,7 @@
 use crate::control::combined::{Controller25, Schedule25};
 use crate::error::{Error, Result};
 use crate::model::body::TrigCache;
-use crate::model::combined::{all_axes, projected, Body25, Trig25};
+use crate::model::combined::{all_axes, projected, Body25, ElementGeo, Posture, Trig25};
 use crate::modelfile::combined::CombinedFile;
 use crate::modelfile::Gains;
 use crate::signal::Loads;
@@ -49,6 +49,12 @@ struct Rhs<'a, const Q: usize> {
     /// need no libm call: `TrigCache`'s angle-addition series).
     trig: TrigCache<Q>,
     trig_sensed: TrigCache<Q>,
+    /// The posture and the switching elements' geometry at `at_q`, from a step's switch check:
+    /// the next step's first evaluation, at that state, takes them rather than compute them
+    /// again (they are functions of `q` alone).
+    at_q: SVector<f64, Q>,
+    at_pos: Option<Posture<Q>>,
+    at_geo: Vec<ElementGeo<Q>>,
     /// The `coupled` internal model equals the plant and no block, delay or lag acts: the
     /// closed loop is `q'' = v + M^-1 Q_a(a - a^)` (the bias and the gravity cancel), so one
     /// mass matrix and no bias per evaluation.
@@ -101,6 +107,11 @@ impl<const Q: usize> Rhs<'_, Q> {
 
     #[inline(always)]
     fn eval(&mut self, t: f64, a: [f64; 2], y: &Y<Q>, modes: u64) -> Y<Q> {
+        if let Some(pos) = self.at_pos {
+            if y.q == self.at_q {
+                return self.eval_at(t, a, y, modes, &pos, true);
+            }
+        }
         let tr = trig_of(&mut self.trig, &y.q);
         if self.perfect {
             let a_hat = self.ctl.perceived(t, a, self.loads);
@@ -111,13 +122,22 @@ impl<const Q: usize> Rhs<'_, Q> {
             }
             return Y { q: y.w, w: acc, x1: SVector::zeros(), x2: SVector::zeros() };
         }
-        let u = self.command_at(t, a, &tr, y);
+        let pos = Posture { tr, ax: all_axes(&tr, Q / 2) };
+        self.eval_at(t, a, y, modes, &pos, false)
+    }
+
+    /// The general path's evaluation at a posture at hand, with the elements' geometry from
+    /// the switch check where `held`.
+    #[inline(always)]
+    fn eval_at(&mut self, t: f64, a: [f64; 2], y: &Y<Q>, modes: u64, pos: &Posture<Q>, held: bool) -> Y<Q> {
+        let u = self.command_at(t, a, &pos.tr, y);
         let (e, dx1, dx2) = match self.ctl.n_lags {
             0 => (u, SVector::zeros(), SVector::zeros()),
             1 => (y.x1, (u - y.x1) * self.inv_tau[0], SVector::zeros()),
             _ => (y.x2, (u - y.x1) * self.inv_tau[0], (y.x1 - y.x2) * self.inv_tau[1]),
         };
-        let acc = self.body.acceleration(t, &tr, &y.q, &y.w, a[0], a[1], &e, modes);
+        let geo = if held { Some(&self.at_geo[..]) } else { None };
+        let acc = self.body.acceleration_at(t, pos, geo, &y.q, &y.w, a[0], a[1], &e, modes);
         Y { q: y.w, w: acc, x1: dx1, x2: dx2 }
     }
 }
@@ -148,8 +168,7 @@ fn knots<'r, const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &'r
     few.sort_by(|a, b| a.total_cmp(b));
     // The ascending runs, each the range of an ascending list shifted by a constant that lies in
     // `(after, top]` (an index range: `x + sh` is monotone in `x`), and the few single knots,
-    // merged in one pass (building their union and sorting it was a twentieth of a run with
-    // every block).
+    // merged (building their union and sorting it was a twentieth of a run with every block).
     let part = |v: &'r [f64], sh: f64, after: f64| {
         let b = v.partition_point(|&t| t + sh <= top);
         (&v[v.partition_point(|&t| t + sh <= after).min(b)..b], sh)
@@ -168,21 +187,30 @@ fn knots<'r, const Q: usize>(body: &Body25<Q>, ctl: &Controller25<Q>, loads: &'r
         runs.push(part(ts, d, after));
     }
     runs.push((&few, 0.0));
-    let mut idx = vec![0usize; runs.len()];
-    let mut out: Vec<f64> = Vec::with_capacity(runs.iter().map(|r| r.0.len()).sum());
-    loop {
-        // The smallest head (in `total_cmp` order: the order the sort gave).
-        let mut best: Option<(usize, f64)> = None;
-        for (r, (v, sh)) in runs.iter().enumerate() {
-            if let Some(&x) = v.get(idx[r]) {
-                let t = x + sh;
-                if best.is_none_or(|(_, b)| t.total_cmp(&b).is_lt()) {
-                    best = Some((r, t));
-                }
+    // Merged two at a time (a tight loop each), then the knots within 1e-12 s of the last one
+    // kept are dropped.
+    let total = runs.iter().map(|r| r.0.len()).sum();
+    let (mut acc, mut tmp) = (Vec::<f64>::with_capacity(total), Vec::<f64>::with_capacity(total));
+    for (v, sh) in runs {
+        tmp.clear();
+        let mut i = 0;
+        for (j, &x) in v.iter().enumerate() {
+            let b = x + sh;
+            if i == acc.len() {
+                tmp.extend(v[j..].iter().map(|x| x + sh));
+                break;
             }
+            while i < acc.len() && acc[i].total_cmp(&b).is_le() {
+                tmp.push(acc[i]);
+                i += 1;
+            }
+            tmp.push(b);
         }
-        let Some((r, t)) = best else { break };
-        idx[r] += 1;
+        tmp.extend_from_slice(&acc[i..]);
+        std::mem::swap(&mut acc, &mut tmp);
+    }
+    let mut out: Vec<f64> = Vec::with_capacity(acc.len());
+    for t in acc {
         match out.last() {
             Some(&l) if t - l <= 1e-12 => {
                 // Keep the exact switching times (tp) where two knots merge.
@@ -236,6 +264,9 @@ impl<'a, const Q: usize> Rhs<'a, Q> {
             cache_u: SVector::zeros(),
             trig: TrigCache::new(),
             trig_sensed: TrigCache::new(),
+            at_q: SVector::repeat(f64::NAN),
+            at_pos: None,
+            at_geo: Vec::with_capacity(body.elements()),
             perfect,
         }
     }
@@ -334,10 +365,15 @@ fn walk<const Q: usize>(
                 let mut first: Option<(f64, usize)> = None;
                 if n_el > 0 {
                     let trn = trig_of(&mut rhs.trig, &yn.q);
-                    let axn = all_axes(&trn, Q / 2);
+                    let pos = Posture { tr: trn, ax: all_axes(&trn, Q / 2) };
+                    rhs.at_geo.clear();
+                    for i in 0..n_el {
+                        rhs.at_geo.push(body.element_geo(i, &pos.tr, &pos.ax));
+                    }
+                    (rhs.at_q, rhs.at_pos) = (yn.q, (!rhs.perfect).then_some(pos));
                     for i in 0..n_el {
                         let on = modes & (1 << i) != 0;
-                        if (body.switching_ax(i, ta + hh, &trn, &axn, &yn.w) > 0.0) != on {
+                        if (body.switching_of(i, ta + hh, &rhs.at_geo[i], &yn.w) > 0.0) != on {
                             let th = locate(body, i, on, ta, hh, &y, &k);
                             if first.is_none_or(|(f, _)| th < f) {
                                 first = Some((th, i));

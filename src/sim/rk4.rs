@@ -145,7 +145,8 @@ pub(crate) fn step<const N: usize>(mut f: impl FnMut(f64, &Y<N>) -> Y<N>, y: &Y<
 
 /// The fraction of the step `(ta, hh, y, k)` at which a switching function `s(t, q, q')` leaves
 /// its mode's side (`on`: positive), on the step's continuous extension (Illinois false position
-/// to [`LOCATE_TOL_S`]); returned on the new side.
+/// to [`LOCATE_TOL_S`], its trial points kept half the tolerance inside the bracket); returned
+/// on the new side.
 pub(crate) fn locate<const N: usize>(
     on: bool,
     ta: f64,
@@ -172,11 +173,15 @@ pub(crate) fn locate<const N: usize>(
         return 0.0;
     }
     let mut side = 0i32;
+    // The bracket width to reach, as a fraction of the step. A trial point keeps half of it
+    // from either end: where false position creeps up on the root from one side, the point
+    // just beyond it then lands on the other side and closes the bracket.
+    let tol = LOCATE_TOL_S / hh;
     for _ in 0..100 {
-        if (hi - lo) * hh <= LOCATE_TOL_S {
+        if hi - lo <= tol {
             break;
         }
-        let mut x = (lo * ghi - hi * glo) / (ghi - glo);
+        let mut x = ((lo * ghi - hi * glo) / (ghi - glo)).clamp(lo + 0.5 * tol, hi - 0.5 * tol);
         if !(x > lo && x < hi) {
             x = 0.5 * (lo + hi);
         }
