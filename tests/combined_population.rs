@@ -6,9 +6,12 @@
 //! - 8 trials give 2 slack / 4 average / 2 tense, slack the largest excursions;
 //! - the 2.5D default sets (`"plane": "combined"`) of the corridor fits follow the type's four
 //!   target curves;
-//! - the report rates all four channels of every trial and shows both planes;
+//! - the report rates all four channels of every trial, shows both planes, and draws the ARCGen
+//!   corridor of each channel within the trials' range;
 //! - a planar fit folder or defaults file for the combined series, and a combined comparison for
 //!   a planar series, exit 2 with a message naming the file.
+
+mod common;
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -236,6 +239,9 @@ fn report_rates_four_channels_and_shows_both_planes() {
         assert!(html.contains(&format!("{} (deg) - corridor and default sets", ch.trim_end_matches("_deg").replace('_', " "))), "corridor plot of {ch}");
     }
     assert!(html.contains("V01 pitch") && html.contains("V01 roll"), "per trial both planes");
+    // The ARCGen corridors of the four channels, of the same (roll-mirrored) series.
+    common::assert_arc_corridors_match(&data, &["torso_pitch_deg", "torso_roll_deg", "head_pitch_deg", "head_roll_deg"]);
+    assert_eq!(html.matches("ARCGen average").count(), 4, "an ARCGen average in each corridor plot");
     assert_eq!(data["default_sets"].as_array().unwrap().len(), d_sets(&dir));
 }
 

@@ -10,7 +10,7 @@ use std::path::Path;
 use std::process::Command;
 
 mod common;
-use common::write_model_dataset;
+use common::{assert_arc_corridors_match, write_model_dataset};
 
 fn fast_settings() -> FitSettings {
     FitSettings {
@@ -66,6 +66,9 @@ fn report_is_self_contained_and_json_matches_fit_files() {
     assert!(html.contains("S2") && html.contains("torso_pitch_deg 0.30..0.34 s (5 samples)"), "the gap is reported");
 
     let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("out").join("report.json")).unwrap()).unwrap();
+    // The ARCGen corridors of both channels, drawn in the corridor plots.
+    assert_arc_corridors_match(&json, &["torso_pitch_deg", "head_pitch_deg"]);
+    assert_eq!(html.matches("ARCGen average").count(), 2, "an ARCGen average in each corridor plot");
     let trials = json["trials"].as_array().unwrap();
     assert_eq!(trials.len(), 6);
     for t in trials {

@@ -270,6 +270,9 @@ pub struct CombinedBasis {
     pub corridors: Vec<ChannelCorridor>,
     /// Per channel: +1 when the load pushes toward positive angles, -1 otherwise.
     pub directions: Vec<f64>,
+    /// Per channel (in the order of `corridors`) the trials' series the corridor was made of,
+    /// aligned at onset, in the series' load direction, and the channel's name.
+    pub series: Vec<(Vec<Series>, String)>,
     /// Window after onset, s.
     pub window_s: f64,
 }
@@ -322,7 +325,8 @@ pub fn combined_basis(ds: &Dataset, template: &CombinedFile, window_s: f64, type
     let median = |k: usize| -> Vec<f64> { c.channels[k].points[..keep].iter().map(|p| p.quantiles.map_or(f64::NAN, |q| q.p50)).collect() };
     let loads = Loads::new(time_s.clone(), median(0), median(1))?;
     let corridors = c.channels[2..].iter().map(|ch| ChannelCorridor { channel: ch.channel.clone(), points: ch.points[..keep].to_vec() }).collect();
-    Ok(CombinedBasis { time_s, loads, corridors, directions: dirs, window_s })
+    let series = chan_series.into_iter().zip(names).collect();
+    Ok(CombinedBasis { time_s, loads, corridors, directions: dirs, series, window_s })
 }
 
 impl CombinedBasis {

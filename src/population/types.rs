@@ -379,28 +379,68 @@ pub fn dataset_arc_corridors(ds: &Dataset, from_s: f64, to_s: f64) -> Result<ser
 
 /// [`dataset_arc_corridors`] telling `obs` when each channel is done.
 pub fn dataset_arc_corridors_observed(ds: &Dataset, from_s: f64, to_s: f64, obs: &dyn crate::observe::Observer) -> Result<serde_json::Value> {
+    let corridors = arc_channels(&channel_series(ds)?, from_s, to_s, obs).into_iter().collect::<Result<Vec<ArcChannel>>>()?;
+    Ok(serde_json::Value::Object(
+        corridors.into_iter().map(|c| (c.channel, serde_json::json!({"average": c.average, "inner": c.inner, "outer": c.outer}))).collect(),
+    ))
+}
+
+/// Every angle channel's trial series aligned at onset, with the channel's name.
+pub fn channel_series(ds: &Dataset) -> Result<Vec<(Vec<Series>, String)>> {
+    angle_channels(ds).into_iter().map(|(name, plane)| Ok((aligned_channel(ds, plane, &name)?.into_iter().map(|(_, s)| s).collect(), name))).collect()
+}
+
+/// [`arc_channels`]' results split into the corridors drawn and, for the others, why not.
+pub fn drawn_arc_channels(results: Vec<Result<ArcChannel>>) -> (Vec<ArcChannel>, Vec<String>) {
+    let mut drawn = Vec::new();
+    let mut missing = Vec::new();
+    for r in results {
+        match r {
+            Ok(c) => drawn.push(c),
+            Err(e) => missing.push(e.to_string()),
+        }
+    }
+    (drawn, missing)
+}
+
+/// One channel's ARCGen corridor, as the report draws it: `[time_s, value]` pairs.
+#[derive(Debug, Clone, Serialize)]
+pub struct ArcChannel {
+    /// The channel, `torso_pitch_deg`.
+    pub channel: String,
+    /// The characteristic average.
+    pub average: Vec<[f64; 2]>,
+    /// The corridor boundary on the right of the average's direction of travel (below it).
+    pub inner: Vec<[f64; 2]>,
+    /// The boundary on the left (above it).
+    pub outer: Vec<[f64; 2]>,
+}
+
+/// ARCGen corridors (the defaults of `ArcgenOptions`) of `channels` (each channel's trial
+/// series and its name) over `[from_s, to_s]` s from onset, in channel order; computed in
+/// parallel. A channel ARCGen cannot draw (fewer than two trials, no variation) gets its error.
+pub fn arc_channels(channels: &[(Vec<Series>, String)], from_s: f64, to_s: f64, obs: &dyn crate::observe::Observer) -> Vec<Result<ArcChannel>> {
     use crate::population::arcgen::{arcgen_series, ArcgenOptions};
     use rayon::prelude::*;
-    let channels = angle_channels(ds);
     obs.start("arc-length corridors", channels.len() as u64);
-    // The channels are independent: computed in parallel, inserted in channel order.
-    let corridors: Result<Vec<(String, serde_json::Value)>> = channels
-        .into_par_iter()
-        .map(|(name, plane)| -> Result<(String, serde_json::Value)> {
-            let series: Vec<Series> = aligned_channel(ds, plane, &name)?
-                .into_iter()
-                .map(|(_, s)| {
+    // The channels are independent: computed in parallel, returned in channel order.
+    let out = channels
+        .par_iter()
+        .map(|(series, name)| -> Result<ArcChannel> {
+            let clipped: Vec<Series> = series
+                .iter()
+                .map(|s| {
                     let keep: Vec<usize> = (0..s.time_s.len()).filter(|&i| s.time_s[i] >= from_s - 1e-9 && s.time_s[i] <= to_s + 1e-9).collect();
                     Series { time_s: keep.iter().map(|&i| s.time_s[i]).collect(), values: keep.iter().map(|&i| s.values[i]).collect() }
                 })
                 .collect();
-            let c = arcgen_series(&series, &ArcgenOptions::default())?;
+            let c = arcgen_series(&clipped, &ArcgenOptions::default()).map_err(|e| Error::Invalid(format!("{name}: {e}")))?;
             obs.item_done(&format!("{name} arc-length corridor done"));
-            Ok((name, serde_json::json!({"average": c.average, "inner": c.inner, "outer": c.outer})))
+            Ok(ArcChannel { channel: name.clone(), average: c.average, inner: c.inner, outer: c.outer })
         })
         .collect();
     obs.finish();
-    Ok(serde_json::Value::Object(corridors?.into_iter().collect()))
+    out
 }
 
 /// A plain-text table of the types.

@@ -10,7 +10,8 @@
 //! the dataset was read.
 
 use super::html::{
-    corridor_plot_of, f, fit_report, grade_cell, grade_row_end, pretty_channel, traces_plot, DatasetInfo, Reading, SetReport, TraceChannel, TrialReport,
+    arc_note, corridor_plot_of, f, fit_report, grade_cell, grade_row_end, pretty_channel, traces_plot, DatasetInfo, Reading, SetReport, TraceChannel,
+    TrialReport,
 };
 use super::markup::esc;
 use crate::compare::combined::CombinedComparison;
@@ -23,7 +24,7 @@ use crate::observe::Observer;
 use crate::population::combined::{combined_basis, load_combined_fits, make_combined_defaults, CombinedDefaultsFile, CombinedDefaultsOptions, CombinedTypes};
 use crate::population::corridor::Corridors;
 use crate::population::defaults::Response;
-use crate::population::types::{OccupantType, RepresentativeBounds};
+use crate::population::types::{arc_channels, drawn_arc_channels, ArcChannel, OccupantType, RepresentativeBounds};
 use crate::sim::SimOptions;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -70,6 +71,12 @@ pub struct CombinedReportData {
     /// Pointwise corridors of the four channels (combined onset, the series' load direction: roll
     /// mirrored for the trials pushed the other way), from 0.2 s before onset.
     pub corridors: Corridors,
+    /// ARCGen arc-length corridors of the same series (the defaults of `occufit corridor
+    /// --method arc-length`).
+    pub arc_corridors: Vec<ArcChannel>,
+    /// The channels without an ARCGen corridor, and why.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub arc_missing: Vec<String>,
     /// Where the sets came from.
     pub defaults_source: String,
     /// The 2.5D default sets, without their responses.
@@ -160,6 +167,7 @@ pub fn build(dataset_dir: &Path, opts: &CombinedReportOptions, obs: &dyn Observe
     // The corridors the sets were made against: the series' load direction, the trials pushed
     // the other way mirrored in roll.
     let basis = combined_basis(&ds, &crate::fit::combined::template_for(Some(&fits[0].model)), window_s, &defaults.types)?;
+    let (arc_corridors, arc_missing) = drawn_arc_channels(arc_channels(&basis.series, basis.time_s[0], window_s, obs));
     let corridors = Corridors { time_s: basis.time_s, channels: basis.corridors };
     let mut share_iso_ge_0_8 = BTreeMap::new();
     for c in &corridors.channels {
@@ -179,6 +187,8 @@ pub fn build(dataset_dir: &Path, opts: &CombinedReportOptions, obs: &dyn Observe
         reading: Reading::of(&check),
         types: defaults.types.clone(),
         corridors,
+        arc_corridors,
+        arc_missing,
         defaults_source: source,
         default_sets,
         share_iso_ge_0_8,
@@ -282,12 +292,14 @@ pub fn to_html(data: &CombinedReportData) -> Result<String> {
 
     // Corridors: per segment pitch and roll side by side.
     h.push_str("<h2 id=\"corridors\">Corridors and default sets</h2>\n<p class=\"note\">Pointwise corridors of all trials aligned at the combined onset, in the series' load direction (the roll channels of the trials pushed the other way mirrored, as the types table marks them), pitch (left) and roll (right) side by side: light band the full range, dark band 16-84 %, black line the median. Coloured lines: the 2.5D default sets' responses to the representative pulse of both accelerations (solid: fitted to the type's four corridor curves; dashed: median of the type's fits; thin: the type's most representative volunteer). Slack red, average green, tense blue.</p>\n");
+    h.push_str(&arc_note(&data.arc_missing));
     let sets: Vec<(OccupantType, &str, &Response)> = data.default_sets.iter().map(|s| (s.kind, s.method.as_str(), &s.response)).collect();
     for seg in segments(&data.corridors) {
         h.push_str("<div class=\"grid\">");
         for name in plane_pair(&seg) {
             if let Some(ci) = chans.iter().position(|c| *c == name) {
-                let _ = write!(h, "<div>{}</div>", corridor_plot_of(&data.corridors, ci, &sets, 610)?);
+                let arc = data.arc_corridors.iter().find(|a| a.channel == name);
+                let _ = write!(h, "<div>{}</div>", corridor_plot_of(&data.corridors, ci, arc, &sets, 610)?);
             }
         }
         h.push_str("</div>\n");

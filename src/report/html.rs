@@ -18,7 +18,7 @@ use crate::fit::{fit_dataset, ChannelFit, FitSettings, RunOptions, TrialFit};
 use crate::observe::Observer;
 use crate::population::corridor::Corridors;
 use crate::population::defaults::{corridor_curve, load_fits, make_defaults, DefaultsFile, DefaultsOptions, Rating, Response};
-use crate::population::types::{dataset_corridors, OccupantType, RepresentativeBounds};
+use crate::population::types::{arc_channels, channel_series, dataset_corridors, drawn_arc_channels, ArcChannel, OccupantType, RepresentativeBounds};
 use crate::rating::rate;
 use crate::signal::Plane;
 use crate::signal::Pulse;
@@ -149,6 +149,12 @@ pub struct ReportData {
     /// Pointwise corridors of every angle channel, from [`PLOT_PRE_ONSET_S`] before onset to the
     /// window end.
     pub corridors: Corridors,
+    /// ARCGen arc-length corridors of the channels over the same range (the defaults of
+    /// `occufit corridor --method arc-length`).
+    pub arc_corridors: Vec<ArcChannel>,
+    /// The channels without an ARCGen corridor, and why.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub arc_missing: Vec<String>,
     /// Where the default sets came from: the defaults file's path, or a note that they were computed
     /// for the report.
     pub defaults_source: String,
@@ -347,12 +353,15 @@ pub fn build(dataset_dir: &Path, opts: &ReportOptions, obs: &dyn Observer) -> Re
     obs.finish();
     let trials = trials?;
     let corridors = dataset_corridors(&ds, -PLOT_PRE_ONSET_S, window_s)?;
+    let (arc_corridors, arc_missing) = drawn_arc_channels(arc_channels(&channel_series(&ds)?, -PLOT_PRE_ONSET_S, window_s, obs));
     let default_sets = defaults.sets.iter().map(SetReport::of).collect();
     Ok(ReportData {
         dataset: DatasetInfo::of(&ds, window_s, &opts.fits_dir),
         reading: Reading::of(&check),
         types: defaults.types.clone(),
         corridors,
+        arc_corridors,
+        arc_missing,
         defaults_source: source,
         default_sets,
         trials,
@@ -363,6 +372,9 @@ pub fn build(dataset_dir: &Path, opts: &ReportOptions, obs: &dyn Observer) -> Re
 
 // ---------------------------------------------------------------------------------------------
 // HTML
+
+/// Colour of the ARCGen corridor in the plots (purple).
+pub const ARC_COLOR: Rgb = (128, 60, 170);
 
 /// Colour of an occupant type in the plots: slack red, average green, tense blue.
 pub fn type_color(k: OccupantType) -> Rgb {
@@ -407,12 +419,26 @@ pub fn pretty_channel(c: &str) -> String {
 
 fn corridor_plot(data: &ReportData, ci: usize) -> Result<String> {
     let sets: Vec<(OccupantType, &str, &Response)> = data.default_sets.iter().map(|s| (s.kind, s.method.as_str(), &s.response)).collect();
-    corridor_plot_of(&data.corridors, ci, &sets, 1000)
+    let arc = data.arc_corridors.iter().find(|a| a.channel == data.corridors.channels[ci].channel);
+    corridor_plot_of(&data.corridors, ci, arc, &sets, 1000)
 }
 
-/// The corridor of channel `ci` of `c` (full range, 16-84 % band, median) with the responses
-/// of `sets` (type, method, response), `width` px wide.
-pub fn corridor_plot_of(c: &Corridors, ci: usize, sets: &[(OccupantType, &str, &Response)], width: u32) -> Result<String> {
+/// The report's words on the ARCGen lines of the corridor plots, and on the channels without.
+pub fn arc_note(missing: &[String]) -> String {
+    let mut s = String::from(
+        "<p class=\"note\">Purple: the ARCGen arc-length corridor of the same trials (Hartlen and Cronin 2022; axes normalised by the mean range, 250 points, 2 warp control points, penalty 0.01, one standard deviation): dashed the characteristic average, thin lines the corridor's two boundaries. It averages the trials along their arc length after aligning their shapes, so that a response whose timing varies is not smeared as in the pointwise bands.",
+    );
+    if !missing.is_empty() {
+        let _ = write!(s, " No ARCGen corridor for: {}.", esc(&missing.join("; ")));
+    }
+    s.push_str("</p>\n");
+    s
+}
+
+/// The corridor of channel `ci` of `c` (full range, 16-84 % band, median), its ARCGen corridor
+/// `arc` where there is one, and the responses of `sets` (type, method, response), `width` px
+/// wide.
+pub fn corridor_plot_of(c: &Corridors, ci: usize, arc: Option<&ArcChannel>, sets: &[(OccupantType, &str, &Response)], width: u32) -> Result<String> {
     let ch = &c.channels[ci];
     let mut p = Plot {
         title: format!("{} - corridor and default sets", pretty_channel(&ch.channel)),
@@ -440,6 +466,12 @@ pub fn corridor_plot_of(c: &Corridors, ci: usize, sets: &[(OccupantType, &str, &
     });
     let med: Vec<(f64, f64)> = c.time_s.iter().zip(corridor_curve(ch, 0.5)).filter_map(|(t, v)| v.map(|v| (*t, v))).collect();
     p.lines.push(Line { points: med, color: (0, 0, 0), width: 2, dashed: false, label: Some("median".into()) });
+    if let Some(a) = arc {
+        let pts = |v: &[[f64; 2]]| v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
+        p.lines.push(Line { points: pts(&a.inner), color: ARC_COLOR, width: 1, dashed: false, label: Some("ARCGen corridor".into()) });
+        p.lines.push(Line { points: pts(&a.outer), color: ARC_COLOR, width: 1, dashed: false, label: None });
+        p.lines.push(Line { points: pts(&a.average), color: ARC_COLOR, width: 2, dashed: true, label: Some("ARCGen average".into()) });
+    }
     for (kind, method, response) in sets {
         let Some(y) = response.channels.get(&ch.channel) else { continue };
         let pts = response.time_s.iter().copied().zip(y.iter().copied()).collect();
@@ -653,6 +685,7 @@ pub fn to_html(data: &ReportData) -> Result<String> {
     // Corridors.
     h.push_str("<h2 id=\"corridors\">Corridors and default sets</h2>\n");
     h.push_str("<p class=\"note\">Pointwise corridors of all trials aligned at onset: light band the full range, dark band the 16-84 % quantiles, black line the median (quantiles only where at least 3 trials have a sample). Coloured lines: the default sets' responses to the representative pulse (solid: fitted to the type's corridor curve; dashed: median of the individual fits of that type; thin: the type's most representative volunteer, the individual fit nearest the type's corridor curve). Slack red, average green, tense blue.</p>\n");
+    h.push_str(&arc_note(&data.arc_missing));
     for ci in 0..data.corridors.channels.len() {
         h.push_str(&corridor_plot(data, ci)?);
         h.push('\n');

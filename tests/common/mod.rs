@@ -108,3 +108,34 @@ pub fn parse_err(v: &serde_json::Value) -> String {
         Err(e) => e.to_string(),
     }
 }
+
+/// A report's ARCGen corridors (`report.json`'s `arc_corridors`) against its pointwise ones:
+/// one per channel named in `channels`, 250 finite points on each curve, and the characteristic
+/// average (a mean of the trials' points) inside the corridors' time range and the trials'
+/// range of values, the pointwise corridor's overall minimum to maximum (to 1e-9 deg). A
+/// corridor of other trials or of another channel leaves it.
+pub fn assert_arc_corridors_match(report: &serde_json::Value, channels: &[&str]) {
+    let arc = report["arc_corridors"].as_array().expect("arc_corridors");
+    let time: Vec<f64> = report["corridors"]["time_s"].as_array().unwrap().iter().map(|t| t.as_f64().unwrap()).collect();
+    let (t0, t1) = (time[0], *time.last().unwrap());
+    assert_eq!(arc.len(), channels.len(), "one ARCGen corridor per channel");
+    for ch in channels {
+        let a = arc.iter().find(|a| a["channel"] == *ch).unwrap_or_else(|| panic!("no ARCGen corridor of {ch}"));
+        let c = report["corridors"]["channels"].as_array().unwrap().iter().find(|c| c["channel"] == *ch).unwrap();
+        let q: Vec<&serde_json::Value> = c["points"].as_array().unwrap().iter().filter_map(|p| p["quantiles"].as_object().map(|_| &p["quantiles"])).collect();
+        let lo = q.iter().map(|q| q["p0"].as_f64().unwrap()).fold(f64::INFINITY, f64::min);
+        let hi = q.iter().map(|q| q["p100"].as_f64().unwrap()).fold(f64::NEG_INFINITY, f64::max);
+        for curve in ["average", "inner", "outer"] {
+            let pts = a[curve].as_array().unwrap();
+            assert_eq!(pts.len(), 250, "{ch} {curve}");
+            assert!(pts.iter().all(|p| p[0].as_f64().unwrap().is_finite() && p[1].as_f64().unwrap().is_finite()), "{ch} {curve}");
+        }
+        // The average is a mean of the trials' points (the boundaries, an ellipse's size around
+        // it, may reach beyond the trials' times and values).
+        for p in a["average"].as_array().unwrap() {
+            let (t, y) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
+            assert!(t >= t0 - 1e-9 && t <= t1 + 1e-9, "{ch}: ARCGen average at t = {t} outside [{t0}, {t1}]");
+            assert!(y >= lo - 1e-9 && y <= hi + 1e-9, "{ch}: ARCGen average {y} deg outside the trials' range [{lo}, {hi}]");
+        }
+    }
+}
