@@ -10,6 +10,8 @@
 //!   is located on the step's continuous extension (Illinois, to [`rk4::LOCATE_TOL_S`]), the step is
 //!   redone up to it and the mode flips;
 //! - the delayed sensed state is the third-order continuous extension of the stored steps;
+//! - the switch check at a step's end computes the posture and the elements' geometry there, and
+//!   the next step's first evaluation (at that state) takes them;
 //! - the fast path ([`CombinedPrepared::closed_form`]): with the `coupled` internal model equal
 //!   to the plant, `perceived` feedforward and no block, the closed loop after the later `tp` is
 //!   `q'' = v_high`, decoupled, and is evaluated in closed form at the output times;
