@@ -130,3 +130,73 @@ fn defaults_file_structure_models_validate_and_simulate() {
     let e = DefaultsFile::load(&out).unwrap_err().to_string();
     assert!(e.contains("sets[3].model.segments[0].mass_kg"), "{e}");
 }
+
+/// The passive torso joint's stiffness in a model (file or JSON), N m/rad.
+fn torso_stiffness(model: &serde_json::Value) -> f64 {
+    let p = model["passive"].as_array().expect("a passive block");
+    p.iter().find(|j| j["joint"] == "torso").expect("the torso joint")["stiffness_nm_per_rad"].as_f64().unwrap()
+}
+
+/// Fits made with a structure whose template is not at hand (a comparison's planes-apart fit
+/// with mechanisms, `occufit defaults --fits DIR`): the sets take the mechanisms' numbers the
+/// fits fitted as free parameters, not the first fit's values. The fit summary's stiffness is the
+/// median of its members' fitted stiffnesses, the medoid's its volunteer's, and the corridor
+/// fits fit it (before: every set carried the first trial's stiffness).
+#[test]
+fn sets_of_fits_with_mechanisms_refit_their_numbers() {
+    use occufit::compare::mechanisms::{template, Mechanism};
+    use occufit::fit::{fit_dataset, settings_from_template, RunOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("ds");
+    std::fs::create_dir(&data).unwrap();
+    write_model_dataset(&data, 6);
+    let ds = occufit::data::load_dataset(&data).unwrap();
+    let fits_dir = dir.path().join("fits");
+    let t = template(&[Mechanism::Lumbar], Plane::Sagittal);
+    let tpath = dir.path().join("lumbar.json");
+    occufit::io::write_json_atomic(&tpath, &t).unwrap();
+    let mut settings = fast_settings();
+    settings_from_template(&t, &tpath, &mut settings).unwrap();
+    let run = RunOptions {
+        out_dir: fits_dir.clone(),
+        template: Some(t),
+        template_path: Some(tpath),
+        settings,
+        threads: None,
+        trials: None,
+        force: false,
+        shard: None,
+        merge: false,
+        planes: None,
+    };
+    let fits = fit_dataset(&ds, &run, &Silent).unwrap();
+    const K: &str = "passive.torso.stiffness_nm_per_rad";
+    let fitted: std::collections::BTreeMap<String, f64> =
+        fits.iter().map(|f| (f.record.trial_id.clone(), f.record.parameters.iter().find(|p| p.name == K).expect("the stiffness was fitted").value)).collect();
+    let first = fitted[&fits[0].record.trial_id];
+    assert!(fitted.values().any(|&v| (v - first).abs() > 1e-6 * (1.0 + first)), "the trials' stiffnesses differ: {fitted:?}");
+
+    let opts = DefaultsOptions { fits_dir, window_s: None, bounds: RepresentativeBounds::Extremes, settings: fast_settings(), structure: None };
+    let f = make_defaults(&ds, &opts, &Silent).unwrap();
+    for s in &f.sets {
+        let k = torso_stiffness(&s.model);
+        match s.method.as_str() {
+            "fit-summary" => {
+                let mut v: Vec<f64> = s.trials.iter().map(|id| fitted[id]).collect();
+                v.sort_by(|a, b| a.total_cmp(b));
+                let n = v.len();
+                let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
+                assert!((k - median).abs() <= 1e-9 * (1.0 + median), "{} fit summary: {k} N m/rad, the members' median {median}", s.kind);
+                assert!(s.parameters.iter().any(|p| p.name == K), "{} fit summary lists the stiffness", s.kind);
+            }
+            "fit-medoid" => {
+                let own = fitted[&s.trials[0]];
+                assert!((k - own).abs() <= 1e-9 * (1.0 + own), "{} medoid {}: {k} N m/rad, its fit {own}", s.kind, s.trials[0]);
+            }
+            _ => {
+                let names: Vec<&str> = s.model["fit"]["parameters"].as_array().unwrap().iter().map(|p| p["name"].as_str().unwrap()).collect();
+                assert!(names.contains(&K), "{} corridor fit frees the stiffness: {names:?}", s.kind);
+            }
+        }
+    }
+}

@@ -229,6 +229,15 @@ pub fn template(set: &[Mechanism], plane: Plane) -> ModelFile {
     m
 }
 
+/// The search bounds a structure's template frees the number `path` with in `plane` (a
+/// mechanism's number: `passive.torso.stiffness_nm_per_rad`), or `None` when no mechanism
+/// frees it.
+pub fn free_bounds(path: &str, plane: Plane) -> Option<[f64; 2]> {
+    let t = template(&Mechanism::ALL, plane);
+    let b = t.fit.as_ref()?.get("free")?.get(path)?.as_array()?;
+    Some([b.first()?.as_f64()?, b.get(1)?.as_f64()?])
+}
+
 /// A description of a structure in words.
 pub fn describe(set: &[Mechanism], plane: Plane) -> String {
     if set.is_empty() {

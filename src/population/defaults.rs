@@ -22,6 +22,7 @@
 
 use crate::data::{preprocess, AngleChannel, Dataset, OnsetSource, Trial};
 use crate::error::{Diagnostic, Error, Result};
+use crate::fit::free::FreeParam;
 use crate::fit::layout::ParamLayout;
 use crate::fit::{fit_dataset, fit_file, fit_job, fnv1a, template_for, FitRecord, FitSettings, Job, RunOptions, TrialFit};
 use crate::modelfile::ModelFile;
@@ -693,10 +694,33 @@ pub struct DefaultsOptions {
     /// structure, its free parameters).
     pub settings: FitSettings,
     /// The model structure of the sets (a template with extension blocks, e.g. the structure
-    /// `occufit compare` chose); `None`: the structure of the individual fits without free
-    /// parameters. The corridor fits free what `settings.free` names; the fit summaries take
-    /// the median of every fitted parameter, free ones included.
+    /// `occufit compare` chose); `None`: the structure of the individual fits, the mechanisms'
+    /// numbers they fitted (their parameters named as a comparison's templates free them) freed
+    /// with those templates' bounds and the fits' gain bounds. The corridor fits free what
+    /// `settings.free` names (or those numbers); the fit summaries take the median of every
+    /// fitted parameter, free ones included; a medoid keeps its volunteer's.
     pub structure: Option<ModelFile>,
+}
+
+/// The mechanisms' numbers that the fits of `plane` fitted (their parameters named as
+/// [`crate::compare::mechanisms::free_bounds`] knows them), in the fits' order, each with that
+/// search range widened to hold every fit's value.
+fn fitted_block_numbers(fits: &[TrialFit], plane: Plane) -> Vec<FreeParam> {
+    let Some(first) = fits.first() else { return Vec::new() };
+    first
+        .record
+        .parameters
+        .iter()
+        .filter_map(|p| {
+            let [mut lo, mut hi] = crate::compare::mechanisms::free_bounds(&p.name, plane)?;
+            for f in fits {
+                if let Some(v) = f.record.parameters.iter().find(|q| q.name == p.name).map(|q| q.value) {
+                    (lo, hi) = (lo.min(v), hi.max(v));
+                }
+            }
+            Some(FreeParam { path: p.name.clone(), bounds: [lo, hi] })
+        })
+        .collect()
 }
 
 fn model_json(m: &ModelFile) -> Result<serde_json::Value> {
@@ -750,6 +774,16 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
             }
             (None, None) => template_for(None, plane),
         };
+        // Without a structure given, the fits' own: their template is not at hand, but their
+        // parameters name the mechanisms' numbers it freed (a comparison's planes-apart fit
+        // with mechanisms, say), and their records its gain bounds.
+        let (settings_p, rich) = match (&opts.structure, fits.first()) {
+            (None, Some(f)) => match fitted_block_numbers(fits, plane) {
+                free if free.is_empty() => (opts.settings.clone(), false),
+                free => (FitSettings { free, bounds: f.record.bounds, ..opts.settings.clone() }, true),
+            },
+            (s, _) => (opts.settings.clone(), s.is_some()),
+        };
         let fw: FitWindows = fits.iter().map(|f| (f.record.trial_id.clone(), (f.record.onset_s, f.record.window_s))).collect();
         let types = dataset_types(ds, plane, window_s, &fw, opts.bounds)?;
         let basis = plane_basis(ds, plane, &template, window_s)?;
@@ -776,13 +810,13 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                         hash: format!("{:016x}", fnv1a(&[format!("{:?}", trial.angles).as_bytes(), format!("{:?}", trial.accel_x_mps2).as_bytes()])),
                         // With a richer structure the corridor fit starts from the type's own
                         // individual fits (its search has no profile; the base fit keeps its own).
-                        warm: if opts.structure.is_some() {
+                        warm: if rich {
                             fits.iter().filter(|f| types.type_of(&f.record.trial_id) == Some(kind)).map(|f| f.model.clone()).collect()
                         } else {
                             Vec::new()
                         },
                     };
-                    let settings = FitSettings { window_s: Some(window_s), ..opts.settings.clone() };
+                    let settings = FitSettings { window_s: Some(window_s), ..settings_p.clone() };
                     let fit = fit_job(&job, &settings, &ds.name)?;
                     let mut model = fit.model.clone();
                     model.controller.onset_s = None;
@@ -803,7 +837,7 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
                     continue;
                 }
                 let names: Vec<String> = template.segments.iter().map(|s| s.name.clone()).collect();
-                let layout = ParamLayout::with_free(&names, if opts.structure.is_some() { &opts.settings.free } else { &[] });
+                let layout = ParamLayout::with_free(&names, if rich { &settings_p.free } else { &[] });
                 let member_values: Vec<Vec<f64>> = members.iter().map(|f| layout.pack_model(&f.model)).collect();
                 let params = summarize_members(&layout, &member_values)?;
                 // The sets' structure with the given values of the layout's parameters.
