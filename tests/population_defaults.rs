@@ -146,29 +146,14 @@ fn torso_stiffness(model: &serde_json::Value) -> f64 {
 fn sets_of_fits_with_mechanisms_refit_their_numbers() {
     use occufit::compare::mechanisms::{template, Mechanism};
     use occufit::fit::{fit_dataset, settings_from_template, RunOptions};
-    let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("ds");
-    std::fs::create_dir(&data).unwrap();
-    write_model_dataset(&data, 6);
-    let ds = occufit::data::load_dataset(&data).unwrap();
+    let (dir, ds) = common::model_dataset(6);
     let fits_dir = dir.path().join("fits");
     let t = template(&[Mechanism::Lumbar], Plane::Sagittal);
     let tpath = dir.path().join("lumbar.json");
     occufit::io::write_json_atomic(&tpath, &t).unwrap();
     let mut settings = fast_settings();
     settings_from_template(&t, &tpath, &mut settings).unwrap();
-    let run = RunOptions {
-        out_dir: fits_dir.clone(),
-        template: Some(t),
-        template_path: Some(tpath),
-        settings,
-        threads: None,
-        trials: None,
-        force: false,
-        shard: None,
-        merge: false,
-        planes: None,
-    };
+    let run = RunOptions { template: Some(t), template_path: Some(tpath), ..RunOptions::new(fits_dir.clone(), settings) };
     let fits = fit_dataset(&ds, &run, &Silent).unwrap();
     const K: &str = "passive.torso.stiffness_nm_per_rad";
     let fitted: std::collections::BTreeMap<String, f64> =

@@ -27,18 +27,7 @@ fn report_is_self_contained_and_json_matches_fit_files() {
     write_model_dataset(&data, 6);
     let ds = occufit::data::load_dataset(&data).unwrap();
     let fits = dir.path().join("fits");
-    let run = RunOptions {
-        out_dir: fits.clone(),
-        template: None,
-        template_path: None,
-        settings: fast_settings(),
-        threads: None,
-        trials: None,
-        force: false,
-        shard: None,
-        merge: false,
-        planes: None,
-    };
+    let run = RunOptions::new(fits.clone(), fast_settings());
     fit_dataset(&ds, &run, &Silent).unwrap();
     let d = make_defaults(
         &ds,

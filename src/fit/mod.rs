@@ -693,6 +693,25 @@ pub struct RunOptions {
     pub planes: Option<Vec<Plane>>,
 }
 
+impl RunOptions {
+    /// Every trial and plane of the dataset into `out_dir` with `settings`: no template, the
+    /// default threads, up-to-date fits kept, no shard.
+    pub fn new(out_dir: PathBuf, settings: FitSettings) -> Self {
+        RunOptions {
+            out_dir,
+            template: None,
+            template_path: None,
+            settings,
+            threads: None,
+            trials: None,
+            force: false,
+            shard: None,
+            merge: false,
+            planes: None,
+        }
+    }
+}
+
 /// Shard `index` (1-based) of `count`: the selected trials whose position in the dataset (among
 /// the selected ones, 0-based) is `index - 1` modulo `count`. Deterministic and balanced; the
 /// union of the shards `1/N` to `N/N` is every trial once.

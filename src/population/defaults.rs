@@ -739,18 +739,7 @@ pub fn make_defaults(ds: &Dataset, opts: &DefaultsOptions, obs: &dyn Observer) -
         fits_by_plane.push(f);
     }
     if !any {
-        let run = RunOptions {
-            out_dir: opts.fits_dir.clone(),
-            template: None,
-            template_path: None,
-            settings: FitSettings { window_s: opts.window_s, ..opts.settings.clone() },
-            threads: None,
-            trials: None,
-            force: false,
-            shard: None,
-            merge: false,
-            planes: None,
-        };
+        let run = RunOptions::new(opts.fits_dir.clone(), FitSettings { window_s: opts.window_s, ..opts.settings.clone() });
         let all = fit_dataset(ds, &run, obs)?;
         fits_by_plane = ds.maneuver.planes().iter().map(|&p| all.iter().filter(|f| f.record.plane == p).cloned().collect()).collect();
     }

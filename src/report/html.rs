@@ -209,18 +209,7 @@ fn load_or_fit(ds: &Dataset, opts: &ReportOptions, obs: &dyn Observer) -> Result
         }
     }
     if fits.is_empty() {
-        let run = RunOptions {
-            out_dir: opts.fits_dir.clone(),
-            template: None,
-            template_path: None,
-            settings: FitSettings::default(),
-            threads: None,
-            trials: None,
-            force: false,
-            shard: None,
-            merge: false,
-            planes: None,
-        };
+        let run = RunOptions::new(opts.fits_dir.clone(), FitSettings::default());
         fits = fit_dataset(ds, &run, obs)?;
     }
     Ok(fits)

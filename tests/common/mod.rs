@@ -67,6 +67,16 @@ pub fn max_abs_diff(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     a.iter().zip(b).flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs())).fold(0.0, f64::max)
 }
 
+/// A temporary folder with [`write_model_dataset`]'s `n` trials in `ds/`, and the dataset.
+pub fn model_dataset(n: usize) -> (tempfile::TempDir, occufit::data::Dataset) {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("ds");
+    std::fs::create_dir(&data).unwrap();
+    write_model_dataset(&data, n);
+    let ds = occufit::data::load_dataset(&data).unwrap();
+    (dir, ds)
+}
+
 /// A braking dataset of `n` trials made by the default model itself (gains scaled per trial,
 /// onsets 0 to 20 ms, half of them given), trial S2 with a five-sample torso gap.
 pub fn write_model_dataset(dir: &std::path::Path, n: usize) {
