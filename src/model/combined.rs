@@ -316,21 +316,6 @@ impl<const Q: usize> Chain25<Q> {
     }
 }
 
-/// A passive joint acting on coordinate row `row` (`theta` rows `0..n`, `psi` rows `n..2n`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Spring25 {
-    /// The row of the segment above the joint.
-    pub row: usize,
-    /// Whether it is the base joint (no segment below).
-    pub base: bool,
-    /// Linear stiffness, N m/rad.
-    pub k: f64,
-    /// Cubic stiffness, N m/rad^3.
-    pub k3: f64,
-    /// Damping, N m s/rad.
-    pub c: f64,
-}
-
 /// The passive joints as rows: the coefficients of row `r` (zero without a joint there) and its
 /// rest joint angle `x0` (`q0_r`, or `q0_r - q0_(r-1)` above the base). The torques of all rows
 /// are then a few vector operations.
@@ -346,18 +331,6 @@ pub struct SpringRows<const Q: usize> {
     pub x0: SVector<f64, Q>,
     /// Whether any row has a joint.
     pub any: bool,
-}
-
-impl<const Q: usize> SpringRows<Q> {
-    fn new(springs: &[Spring25], q0: &SVector<f64, Q>) -> Self {
-        let mut rows = SpringRows { k: SVector::zeros(), k3: SVector::zeros(), c: SVector::zeros(), x0: joint_angles(q0), any: !springs.is_empty() };
-        for sp in springs {
-            rows.k[sp.row] = sp.k;
-            rows.k3[sp.row] = sp.k3;
-            rows.c[sp.row] = sp.c;
-        }
-        rows
-    }
 }
 
 /// Joint angles from coordinates, plane by plane: `q_r` at the base rows (`0`, `n`), `q_r -
@@ -448,10 +421,8 @@ pub struct Body25<const Q: usize> {
     pub lengths: SVector<f64, Q>,
     /// Initial coordinates, rad.
     pub q0: SVector<f64, Q>,
-    /// Passive joints.
-    pub springs: Vec<Spring25>,
-    /// The passive joints row by row (at most one per row: validated), what the kernel uses.
-    pub spring_rows: SpringRows<Q>,
+    /// The passive joints, row by row (at most one per row and plane: validated).
+    pub springs: SpringRows<Q>,
     /// Contacts (elements 0..walls.len()).
     pub walls: Vec<Wall25>,
     /// The belt (element walls.len()).
@@ -476,7 +447,7 @@ impl<const Q: usize> Body25<Q> {
         let lengths = SVector::<f64, Q>::from_fn(|k, _| if k < n { m.segments[k].length_m } else { 0.0 });
         let q0 = SVector::<f64, Q>::from_fn(|i, _| if i < n { m.segments[i].initial_deg()[0] } else { m.segments[i - n].initial_deg()[1] }.to_radians());
         let names = m.names();
-        let mut springs = Vec::new();
+        let mut springs = SpringRows { k: SVector::zeros(), k3: SVector::zeros(), c: SVector::zeros(), x0: joint_angles(&q0), any: false };
         for p in m.passive.iter().flatten() {
             let k = p.joint.resolve(&names).expect("validated");
             let planes: &[Plane] = match p.plane {
@@ -486,11 +457,11 @@ impl<const Q: usize> Body25<Q> {
             };
             for pl in planes {
                 let row = if *pl == Plane::Sagittal { k } else { n + k };
-                springs.push(Spring25 { row, base: k == 0, k: p.stiffness_nm_per_rad, k3: p.cubic_nm_per_rad3, c: p.damping_nms_per_rad });
+                (springs.k[row], springs.k3[row], springs.c[row]) = (p.stiffness_nm_per_rad, p.cubic_nm_per_rad3, p.damping_nms_per_rad);
+                springs.any = true;
             }
         }
-        let spring_rows = SpringRows::new(&springs, &q0);
-        let mut body = Body25 { chain, lengths, q0, springs, spring_rows, walls: Vec::new(), belt: None };
+        let mut body = Body25 { chain, lengths, q0, springs, walls: Vec::new(), belt: None };
         let tr0 = Trig25::of(&q0);
         let zero = SVector::<f64, Q>::zeros();
         body.walls = m
@@ -668,7 +639,7 @@ impl<const Q: usize> Body25<Q> {
     /// angle `x` from rest, acting on row `r` and, above the base, back on row `r - 1`.
     #[inline(always)]
     fn add_springs(&self, q: &SVector<f64, Q>, w: &SVector<f64, Q>, g: &mut SVector<f64, Q>) {
-        let sp = &self.spring_rows;
+        let sp = &self.springs;
         if !sp.any {
             return;
         }
@@ -841,7 +812,7 @@ impl<const Q: usize> Body25<Q> {
         let (tr, ax) = (&pos.tr, &pos.ax);
         let (m, mut rhs) = self.chain.mass_and_rhs(tr, ax, w, [-a_x, -a_y, -self.chain.gravity_mps2]);
         rhs += e;
-        if self.spring_rows.any || modes != 0 {
+        if self.springs.any || modes != 0 {
             self.generalised_ax(t, tr, ax, geo, q, w, modes, &mut rhs);
         }
         solve(m, rhs)
@@ -885,10 +856,10 @@ impl<const Q: usize> Body25<Q> {
     /// Energy without vehicle acceleration: kinetic, gravitational and spring, J.
     pub fn energy(&self, q: &SVector<f64, Q>, w: &SVector<f64, Q>) -> f64 {
         let mut e = self.chain.energy(q, w);
-        for sp in &self.springs {
-            let r = sp.row;
-            let x = if sp.base { q[r] - self.q0[r] } else { q[r] - q[r - 1] - (self.q0[r] - self.q0[r - 1]) };
-            e += 0.5 * sp.k * x * x + 0.25 * sp.k3 * x.powi(4);
+        let sp = &self.springs;
+        let x = joint_angles(q) - sp.x0;
+        for r in (0..Q).filter(|&r| sp.k[r] != 0.0 || sp.k3[r] != 0.0) {
+            e += 0.5 * sp.k[r] * x[r] * x[r] + 0.25 * sp.k3[r] * x[r].powi(4);
         }
         e
     }

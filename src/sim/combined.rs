@@ -109,8 +109,8 @@ impl<const Q: usize> Rhs<'_, Q> {
 
     #[inline(always)]
     fn eval(&mut self, t: f64, a: [f64; 2], y: &Y<Q>, modes: u64) -> Y<Q> {
-        if let Some(pos) = self.at_pos {
-            if y.q == self.at_q {
+        if y.q == self.at_q {
+            if let Some(pos) = self.at_pos {
                 return self.eval_at(t, a, y, modes, &pos, true);
             }
         }
