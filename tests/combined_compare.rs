@@ -62,13 +62,14 @@ fn the_matched_combined_series_chooses_the_coupled_body() {
     }
 }
 
-/// A combined series whose body is two planar models run apart, each with a passive L4/L5 joint
-/// (no coupling at all), written in data-format.md's layout: per trial the sagittal model on
+/// A combined series whose body is two planar models run apart (no coupling at all), the
+/// sagittal one with a passive joint at `joints[0]`, the lateral one at `joints[1]` (`torso`: L4/L5,
+/// `head`: C7/T1), written in data-format.md's layout: per trial the sagittal model on
 /// `a_x` (0.8 g braking) gives the pitch channels, the lateral one on `-a_y` (0.9 g, to either
 /// side) the roll channels, 0.05 deg of (seeded) noise on every angle. (With 0.2 deg on smaller
 /// motions the coupled body with a lumbar joint fits it as well, and wins by its fewer
 /// parameters.)
-fn planes_apart_series(dir: &std::path::Path, n: usize) {
+fn planes_apart_series(dir: &std::path::Path, n: usize, joints: [&str; 2]) {
     use occufit::modelfile::{blocks::PassiveJoint, Gains, ModelFile, SegmentRef};
     use occufit::signal::{Plane, Pulse};
     let t: Vec<f64> = (0..=300).map(|i| -0.5 + i as f64 * 0.01).collect();
@@ -90,17 +91,20 @@ fn planes_apart_series(dir: &std::path::Path, n: usize) {
         let ax_g: Vec<f64> = t.iter().map(|&x| -0.8 * ramp(x)).collect();
         let ay_g: Vec<f64> = t.iter().map(|&x| side * 0.9 * ramp(x)).collect();
         let mut cols: Vec<Vec<f64>> = Vec::new();
-        for (plane, a_h) in
+        for (p, (plane, a_h)) in
             [(Plane::Sagittal, ax_g.iter().map(|a| a * 9.80665).collect::<Vec<_>>()), (Plane::Lateral, ay_g.iter().map(|a| -a * 9.80665).collect())]
+                .into_iter()
+                .enumerate()
         {
             let mut m = ModelFile::default_for(plane);
             let g = |kp_l: f64, kd_l: f64, kp_h: f64, kd_h: f64| Gains { kp_low: kp_l * f, kd_low: kd_l * f, kp_high: kp_h * f, kd_high: kd_h * f };
             m.controller.gains = vec![g(25.0, 7.0, 70.0, 14.0), g(35.0, 6.0, 90.0, 15.0)];
             m.controller.reaction_time_s = 0.10 + 0.01 * k as f64;
             m.controller.onset_s = Some(0.0);
+            let neck = joints[p] == "head";
             m.passive = Some(vec![PassiveJoint {
-                joint: SegmentRef::Name("torso".into()),
-                stiffness_nm_per_rad: 150.0,
+                joint: SegmentRef::Name(joints[p].into()),
+                stiffness_nm_per_rad: if neck { 5.0 } else { 150.0 },
                 cubic_nm_per_rad3: 0.0,
                 damping_nms_per_rad: 0.0,
             }]);
@@ -128,17 +132,18 @@ fn planes_apart_series(dir: &std::path::Path, n: usize) {
             serde_json::json!({"id": id, "file": format!("{id}.csv"), "subject": {"id": format!("S{k}")}, "awareness": "unaware", "trial": 1, "onset_s": 0.0}),
         );
     }
-    let ds = serde_json::json!({"name": "planes apart with lumbar joints (synthetic)", "maneuver": "combined", "speed_kmh": 50, "restraint": "none", "seat": "none", "trials": trials});
+    let ds = serde_json::json!({"name": "planes apart with passive joints (synthetic)", "maneuver": "combined", "speed_kmh": 50, "restraint": "none", "seat": "none", "trials": trials});
     std::fs::write(dir.join("dataset.json"), serde_json::to_string_pretty(&ds).unwrap()).unwrap();
 }
 
 #[test]
-fn a_body_of_two_planes_apart_with_lumbar_joints_is_chosen_as_such() {
-    // The 2.5D selection adds the lumbar joint; the planes-apart fit is then given the same
-    // mechanism in its planar form, and, the body being exactly that, wins the final choice
-    // (before, the bare planes-apart fit was all the 2.5D structure was compared with).
+fn a_body_apart_with_other_joints_per_plane_is_chosen_by_its_own_selection() {
+    // Two planar models run apart, a lumbar joint in the sagittal one and a neck joint in the
+    // lateral one. The 2.5D selection can only add a mechanism to both planes at once, and the
+    // planes-apart fit with its mechanisms has them in both planes too; the planes-apart fit's
+    // own selection in each plane finds the body (before, it had no selection of its own).
     let data = tempfile::tempdir().unwrap();
-    planes_apart_series(data.path(), 6);
+    planes_apart_series(data.path(), 6, ["torso", "head"]);
     let dir = tempfile::tempdir().unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_occufit")).arg("compare").arg(data.path()).arg("--out").arg(dir.path()).arg("--quiet").output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -147,9 +152,23 @@ fn a_body_of_two_planes_apart_with_lumbar_joints_is_chosen_as_such() {
     for x in c["candidates"].as_array().unwrap() {
         eprintln!("{:<40} BIC {:>10.1}  delta {:>9.1}  median cost {:.4}", x["name"].as_str().unwrap(), x["bic"], x["delta_bic"], x["median_cost"]);
     }
-    eprintln!("chosen {chosen}; selected 2.5D minus planes-apart with its mechanisms: {}", c["final_delta_bic_vs_planes_apart_with_mechanisms"]);
-    assert!(chosen.starts_with("planes-apart+") && chosen.split('+').any(|m| m == "lumbar"), "chosen {chosen}");
-    assert!(c["final_delta_bic_vs_planes_apart_with_mechanisms"].as_f64().unwrap() > 10.0, "{}", c["final_delta_bic_vs_planes_apart_with_mechanisms"]);
+    let own = &c["planes_apart_selection"];
+    eprintln!(
+        "chosen {chosen}; own selection {own}; selected 2.5D minus: planes-apart with its mechanisms {}, with its own selection {}",
+        c["final_delta_bic_vs_planes_apart_with_mechanisms"], c["final_delta_bic_vs_planes_apart_selected"]
+    );
+    let has = |p: &str, m: &str| own[p].as_str().unwrap().split('+').any(|x| x == m);
+    assert!(has("sagittal", "lumbar") && !has("sagittal", "neck"), "sagittal: {}", own["sagittal"]);
+    // A neck spring, or the head's reference weight toward the torso (for a linear spring the
+    // two act alike on the head; on this series the selection took the weight).
+    assert!((has("lateral", "neck") || has("lateral", "head-weight")) && !has("lateral", "lumbar"), "lateral: {}", own["lateral"]);
+    assert_eq!(chosen, "planes-apart-selected");
+    assert!(c["final_delta_bic_vs_planes_apart_selected"].as_f64().unwrap() > 10.0, "{}", c["final_delta_bic_vs_planes_apart_selected"]);
+    // The planes-apart fit with the 2.5D selection's mechanisms in both planes loses to it.
+    let by = |n: &str| c["candidates"].as_array().unwrap().iter().find(|x| x["name"].as_str().unwrap() == n).cloned();
+    if let Some(with) = c["candidates"].as_array().unwrap().iter().find(|x| x["name"].as_str().unwrap().starts_with("planes-apart+")) {
+        assert!(with["bic"].as_f64().unwrap() > by(&chosen).unwrap()["bic"].as_f64().unwrap(), "{}", with["name"]);
+    }
     assert!(c["chosen_fits_dir"].is_null());
     // Its fits: both planes of every trial, one summary of both.
     let fits = dir.path().join(&chosen);

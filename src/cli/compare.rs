@@ -102,7 +102,7 @@ pub fn run_combined(ds: &crate::data::Dataset, args: &Args, opts: &CompareOption
         merge: opts.merge,
         planes: None,
     };
-    crate::compare::combined::run(ds, &run, obs)
+    crate::compare::combined::run(ds, &run, opts, obs)
 }
 
 /// Run the comparison, write its files and print the table to standard error.

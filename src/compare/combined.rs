@@ -24,12 +24,15 @@
 //! BIC of at least a quarter of the trials (and three). The planes-apart fit is then given the
 //! selected structure's mechanisms in their planar form (`planes-apart+<mechanisms>`: the planar
 //! selection's blocks, per plane where they act), and the final choice is the lowest total BIC,
-//! on their common samples, of the selected 2.5D structure, the planes-apart fit and the
-//! planes-apart fit with those mechanisms: two bodies with the same blocks, coupled or apart.
+//! on their common samples, of the selected 2.5D structure, the planes-apart fit, the
+//! planes-apart fit with those mechanisms (two bodies with the same blocks, coupled or apart)
+//! and the planes-apart fit with a planar selection of its own in each plane
+//! ([`SELECTED`]: a body apart whose planes need other blocks).
 //! Every structure on the path is rated (ISO/TS 18571 of the four angle channels, channels that
 //! move at least 3 deg).
 
 use crate::compare::mechanisms::Mechanism;
+use crate::compare::{Candidates, CompareOptions, Outcome};
 use crate::data::Dataset;
 use crate::error::{Error, Result};
 use crate::fit::combined::fit_dataset as fit_combined;
@@ -48,6 +51,14 @@ use std::path::Path;
 
 /// The candidates of a combined comparison, in order.
 pub const CANDIDATES: [&str; 3] = ["planes-apart", "planar", "coupled"];
+
+/// The planes-apart fit with the structures its own planar selections chose (one per plane),
+/// and the folder of its fits (`<id>.sagittal.json`, `<id>.lateral.json`).
+pub const SELECTED: &str = "planes-apart-selected";
+
+/// The folder of the planes-apart fit's own planar selections (`<plane>/`, each laid out as
+/// `occufit compare` lays out a planar series' comparison).
+pub const SELECTION_DIR: &str = "planes-apart-selection";
 
 /// One candidate's totals.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -108,6 +119,16 @@ pub struct CombinedComparison {
     /// under `planes-apart/`) or for a shard.
     #[serde(default)]
     pub chosen_fits_dir: Option<String>,
+    /// The planes-apart fit's own selection ([`SELECTED`]): per plane (`sagittal`, `lateral`)
+    /// the structure the planar forward selection chose on that plane's channels (`base`,
+    /// `lumbar+backrest`, ...); `None` for a shard.
+    #[serde(default)]
+    pub planes_apart_selection: Option<BTreeMap<String, String>>,
+    /// The total BIC of the selected 2.5D structure minus that of [`SELECTED`], on the
+    /// finalists' common effective samples; `None` when neither plane's selection added a
+    /// mechanism (it is then the bare planes-apart fit), or for a shard.
+    #[serde(default)]
+    pub final_delta_bic_vs_planes_apart_selected: Option<f64>,
     /// Per trial: the base candidates' BIC, in [`CANDIDATES`] order.
     pub trials: BTreeMap<String, Vec<f64>>,
 }
@@ -118,6 +139,9 @@ struct Fitted {
     name: String,
     per: BTreeMap<String, TrialInfo>,
 }
+
+/// A candidate's information per trial id.
+type PerTrial = BTreeMap<String, TrialInfo>;
 
 /// Per-trial information of a candidate.
 struct TrialInfo {
@@ -247,6 +271,54 @@ fn fit_planes_apart_with(ds: &Dataset, base: &RunOptions, set: &[usize], name: &
         crate::io::write_atomic(&dir.join("summary.csv"), crate::fit::summary_csv(&fits).as_bytes())?;
     }
     Ok(planar_info(&fits, rated))
+}
+
+/// The planes-apart fit's own selection: in each plane, the planar forward selection (as
+/// `occufit compare` on a planar series: its mechanisms, rule and population pass) on that
+/// plane's channels, under `planar`'s settings, in `<out>/planes-apart-selection/<plane>/`.
+/// Returns the per-trial information of both planes' chosen fits together (copied to
+/// `<out>/planes-apart-selected/`, with one `summary.csv`), or `None` when neither plane's
+/// selection added a mechanism (the fit is then the bare planes-apart fit), and each plane's
+/// chosen structure.
+fn fit_planes_apart_selected(ds: &Dataset, planar: &CompareOptions, obs: &dyn Observer) -> Result<(Option<PerTrial>, BTreeMap<String, String>)> {
+    let mut fits = Vec::new();
+    let mut rated: Vec<Ratings> = Vec::new();
+    let mut chosen = BTreeMap::new();
+    for plane in [Plane::Sagittal, Plane::Lateral] {
+        let opts = CompareOptions {
+            out_dir: planar.out_dir.join(SELECTION_DIR).join(plane.as_str()),
+            candidates: Candidates::Forward,
+            shard: None,
+            merge: false,
+            ..planar.clone()
+        };
+        let prefix = format!("planes-apart selection ({})", plane.as_str());
+        let (outcome, f) = crate::compare::select_in_plane(ds, plane, &opts, &Prefixed { inner: obs, prefix })?;
+        let (Outcome::Done(file), Some(f)) = (outcome, f) else {
+            return Err(Error::Invalid(format!("the planes-apart selection in the {} plane did not finish", plane.as_str())));
+        };
+        let entry = file.final_fits.as_ref();
+        for fit in &f {
+            let trial = entry.and_then(|e| e.trials.iter().find(|t| t.trial_id == fit.record.trial_id));
+            rated.push(trial.map(|t| t.channels.iter().filter_map(|c| c.iso18571.map(|r| (c.name.clone(), (r, c.peak_measured_deg)))).collect()));
+        }
+        chosen.insert(plane.as_str().to_string(), file.chosen.clone());
+        fits.extend(f);
+    }
+    if chosen.values().all(|c| *c == crate::compare::mechanisms::structure_name(&[])) {
+        return Ok((None, chosen));
+    }
+    // Both planes' chosen fits in one folder, as a planes-apart fit's (`--fits DIR`).
+    let dir = planar.out_dir.join(SELECTED);
+    for f in &fits {
+        let plane = f.record.plane;
+        let from =
+            crate::fit::fit_file(&planar.out_dir.join(SELECTION_DIR).join(plane.as_str()).join(crate::compare::CHOSEN_DIR), ds, &f.record.trial_id, plane);
+        let bytes = std::fs::read(&from).map_err(|e| Error::io(&from, e))?;
+        crate::io::write_atomic(&crate::fit::fit_file(&dir, ds, &f.record.trial_id, plane), &bytes)?;
+    }
+    crate::io::write_atomic(&dir.join("summary.csv"), crate::fit::summary_csv(&fits).as_bytes())?;
+    Ok((Some(planar_info(&fits, rated)), chosen))
 }
 
 /// Per trial, the planes-apart fit as a 2.5D warm start: the sagittal fit's gains on the `theta`
@@ -423,7 +495,7 @@ fn template_with(name: &str, set: &[usize]) -> CombinedFile {
 /// (not for a shard).
 ///
 /// Errors: those of the fits, a trial missing from a candidate's fits, I/O errors.
-pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<CombinedComparison> {
+pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn Observer) -> Result<CombinedComparison> {
     let opts_for = |name: &str| RunOptions { out_dir: base.out_dir.join(name), template: None, template_path: None, ..base.clone() };
     let kernel = |name: &str| template_with(name, &[]);
     let warm_dir = base.out_dir.join("planes-apart-as-2.5d");
@@ -451,6 +523,8 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
     let mut steps = Vec::new();
     let mut final_delta = None;
     let mut final_delta_with = None;
+    let mut final_delta_own = None;
+    let mut planes_apart_selection = None;
     let mut chosen_dir = None;
     if base.shard.is_none() {
         // Forward selection from the better 2.5D structure, also when the planes-apart fit won
@@ -527,17 +601,31 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
             fitted.push(Fitted { name, per });
             Some(fitted.len() - 1)
         };
+        // The planes-apart fit with its own selection in each plane (when either added a
+        // mechanism): a body apart whose blocks differ from the 2.5D selection's.
+        let (own, selection) = fit_planes_apart_selected(ds, planar, obs)?;
+        planes_apart_selection = Some(selection);
+        let own_i = own.map(|per| {
+            fitted.push(Fitted { name: SELECTED.into(), per });
+            fitted.len() - 1
+        });
         // The selected 2.5D structure against the planes-apart fits, on their common samples:
         // the lowest total BIC is chosen.
         let mut finalists = vec![0, parent];
         finalists.extend(with_i);
+        finalists.extend(own_i);
         let last = bics(&finalists.iter().map(|&i| &fitted[i]).collect::<Vec<_>>())?;
         let totals_f: Vec<f64> = last.iter().map(|b| b.values().sum::<f64>()).collect();
         final_delta = Some(totals_f[1] - totals_f[0]);
-        if let Some(i) = with_i {
-            final_delta_with = Some(totals_f[1] - totals_f[2]);
-            let better = ids.iter().filter(|id| last[2][*id] < last[0][*id]).count();
-            cand_bic.push((totals_f[2], better, totals_f[0]));
+        for (k, i) in finalists.iter().enumerate().skip(2) {
+            let delta = totals_f[1] - totals_f[k];
+            if Some(*i) == with_i {
+                final_delta_with = Some(delta);
+            } else {
+                final_delta_own = Some(delta);
+            }
+            let better = ids.iter().filter(|id| last[k][*id] < last[0][*id]).count();
+            cand_bic.push((totals_f[k], better, totals_f[0]));
             debug_assert_eq!(cand_bic.len(), i + 1);
         }
         let best_f = (0..finalists.len()).min_by(|&a, &b| totals_f[a].total_cmp(&totals_f[b])).expect("finalists");
@@ -600,13 +688,15 @@ pub fn run(ds: &Dataset, base: &RunOptions, obs: &dyn Observer) -> Result<Combin
         .collect();
     let out = CombinedComparison {
         dataset: ds.dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
-        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with common effective sample sizes (per trial those of the compared candidate with the lowest cost: of the three base structures, then of the parent and its children at each step), k = fitted parameters + one variance per channel; summed over the trials; forward selection of lag, lag2, delay, head-weight, lumbar, neck, backrest and supports from the better of planar and coupled (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three); chosen: of the selected 2.5D structure, the planes-apart fit and (when the selection added mechanisms) the planes-apart fit with the same mechanisms in their planar form, the lowest total BIC on their common samples".into(),
+        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with common effective sample sizes (per trial those of the compared candidate with the lowest cost: of the three base structures, then of the parent and its children at each step), k = fitted parameters + one variance per channel; summed over the trials; forward selection of lag, lag2, delay, head-weight, lumbar, neck, backrest and supports from the better of planar and coupled (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three); chosen: of the selected 2.5D structure, the planes-apart fit (when the selection added mechanisms) the planes-apart fit with the same mechanisms in their planar form and (when either plane's selection added one) the planes-apart fit with the planar forward selection's choice in each plane (planes-apart-selected), the lowest total BIC on their common samples".into(),
         candidates,
         steps,
         chosen: fitted[chosen].name.clone(),
         final_delta_bic_vs_planes_apart: final_delta,
         final_delta_bic_vs_planes_apart_with_mechanisms: final_delta_with,
         chosen_fits_dir: chosen_dir,
+        planes_apart_selection,
+        final_delta_bic_vs_planes_apart_selected: final_delta_own,
         trials,
     };
     if base.shard.is_none() {

@@ -366,8 +366,8 @@ pub struct ChosenCombined {
 /// `compare.json`) chose: `Ok(None)` when the file is the comparison of a planar series.
 ///
 /// Errors: no readable `compare.json`; one that is neither comparison (message naming the
-/// file); a chosen structure `planes-apart` or `planes-apart+<mechanisms>` (its fits are
-/// planar: the 2.5D population steps need a 2.5D structure).
+/// file); a chosen structure `planes-apart`, `planes-apart+<mechanisms>` or
+/// `planes-apart-selected` (its fits are planar: the 2.5D population steps need a 2.5D structure).
 pub fn chosen_combined(dir: &Path) -> Result<Option<ChosenCombined>> {
     let file = if dir.is_dir() { dir.join("compare.json") } else { dir.to_path_buf() };
     let text = std::fs::read_to_string(&file).map_err(|e| Error::io(&file, e))?;
@@ -382,7 +382,7 @@ pub fn chosen_combined(dir: &Path) -> Result<Option<ChosenCombined>> {
             ));
         }
     };
-    if comparison.chosen.split('+').next() == Some(combined::CANDIDATES[0]) {
+    if comparison.chosen.starts_with(combined::CANDIDATES[0]) {
         return Err(Error::input(
             crate::error::Diagnostic::new(
                 &file,
@@ -482,8 +482,10 @@ fn best_of(tried: &[usize], bic: &[f64], n_params: &[usize]) -> usize {
 
 /// Fit one candidate's trials (or a shard of them) under `opts`: its fits when every trial's
 /// fit is there, `None` when only a shard ran or a merge found fits missing.
+#[allow(clippy::too_many_arguments)]
 fn fit_candidate(
     ds: &Dataset,
+    plane: Plane,
     c: &Candidate,
     settings: &FitSettings,
     dir: &Path,
@@ -503,7 +505,8 @@ fn fit_candidate(
         force: opts.force,
         shard: None,
         merge: false,
-        planes: None,
+        // A plane of a combined series (the planes-apart fit's own selection): that plane only.
+        planes: (ds.maneuver.planes().len() > 1).then(|| vec![plane]),
     };
     let complete = !opts.force && up_to_date(ds, &run)?;
     let obs = Prefixed { inner: obs, prefix: format!("{label} {}", c.name) };
@@ -575,7 +578,7 @@ fn run_models(ds: &Dataset, plane: Plane, paths: &[PathBuf], opts: &CompareOptio
         let mut settings = settings_of(c, opts, &tfile)?;
         settings.warm_from = prev.clone();
         let dir = opts.out_dir.join(&c.name);
-        match fit_candidate(ds, c, &settings, &dir, opts, &format!("model {}/{}", i + 1, cands.len()), obs)? {
+        match fit_candidate(ds, plane, c, &settings, &dir, opts, &format!("model {}/{}", i + 1, cands.len()), obs)? {
             Some(fits) => done.push(Fitted { cand: c.clone(), fits, settings, dir: dir.clone(), step: i, parent: done.last().map(|f| f.cand.name.clone()) }),
             None => {
                 if opts.shard.is_none() {
@@ -618,6 +621,20 @@ fn user_candidates(paths: &[PathBuf]) -> Result<Vec<Candidate>> {
 }
 
 fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Observer) -> Result<Outcome> {
+    Ok(run_forward_fits(ds, plane, opts, obs)?.0)
+}
+
+/// The forward selection in one plane of a combined series (the planes-apart fit's own
+/// selection, `compare::combined`): as `occufit compare` on a planar series of that plane's
+/// channels and pulses, files under `opts.out_dir`. Returns the outcome and, when it is done,
+/// the chosen structure's final fits (its population pass).
+pub(crate) fn select_in_plane(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Observer) -> Result<(Outcome, Option<Vec<TrialFit>>)> {
+    let tdir = opts.out_dir.join("templates");
+    std::fs::create_dir_all(&tdir).map_err(|e| Error::io(&tdir, e))?;
+    run_forward_fits(ds, plane, opts, obs)
+}
+
+fn run_forward_fits(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Observer) -> Result<(Outcome, Option<Vec<TrialFit>>)> {
     let skipped: Skipped = Mechanism::ALL.iter().filter_map(|m| m.offered(plane, ds).err().map(|why| (m.name().to_string(), why))).collect();
     let offered: Vec<Mechanism> = Mechanism::ALL.iter().copied().filter(|m| m.offered(plane, ds).is_ok()).collect();
     let cand_of = |set: &[Mechanism]| Candidate {
@@ -631,9 +648,9 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
     let tfile = opts.out_dir.join("templates").join("base.json");
     let base_settings = settings_of(&base, opts, &tfile)?;
     let dir = opts.out_dir.join(&base.name);
-    match fit_candidate(ds, &base, &base_settings, &dir, opts, "step 0:", obs)? {
+    match fit_candidate(ds, plane, &base, &base_settings, &dir, opts, "step 0:", obs)? {
         Some(fits) => done.push(Fitted { cand: base, fits, settings: base_settings, dir, step: 0, parent: None }),
-        None => return Ok(Outcome::Waiting { step: 0, candidates: vec!["base".into()], fitted: opts.shard.is_some() }),
+        None => return Ok((Outcome::Waiting { step: 0, candidates: vec!["base".into()], fitted: opts.shard.is_some() }, None)),
     }
     let mut current: Vec<Mechanism> = Vec::new();
     let mut cur_idx = 0usize;
@@ -659,7 +676,7 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
             let mut settings = screening_settings(&settings_of(&c, opts, &tfile)?);
             settings.warm_from = Some(done[cur_idx].dir.clone());
             let dir = opts.out_dir.join(&c.name);
-            match fit_candidate(ds, &c, &settings, &dir, opts, &format!("step {step}:"), obs)? {
+            match fit_candidate(ds, plane, &c, &settings, &dir, opts, &format!("step {step}:"), obs)? {
                 Some(fits) => {
                     tried.push(done.len());
                     done.push(Fitted { cand: c, fits, settings, dir, step, parent: Some(done[cur_idx].cand.name.clone()) });
@@ -668,7 +685,7 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
             }
         }
         if !missing.is_empty() {
-            return Ok(Outcome::Waiting { step, candidates: missing, fitted: opts.shard.is_some() });
+            return Ok((Outcome::Waiting { step, candidates: missing, fitted: opts.shard.is_some() }, None));
         }
         entries.extend(entries_of(ds, plane, &done[entries.len()..], opts, Ratings::Without)?);
         // The step's comparison: the structure and its children (the common effective sample
@@ -728,8 +745,8 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
     settings.population = Some(crate::fit::Population::of(&done[cur_idx].fits));
     settings.warm_from = Some(done[cur_idx].dir.clone());
     let dir = opts.out_dir.join(CHOSEN_DIR);
-    let Some(fits) = fit_candidate(ds, &c, &settings, &dir, opts, "chosen (population pass):", obs)? else {
-        return Ok(Outcome::Waiting { step: steps.len() + 1, candidates: vec![format!("{chosen} (population pass)")], fitted: opts.shard.is_some() });
+    let Some(fits) = fit_candidate(ds, plane, &c, &settings, &dir, opts, "chosen (population pass):", obs)? else {
+        return Ok((Outcome::Waiting { step: steps.len() + 1, candidates: vec![format!("{chosen} (population pass)")], fitted: opts.shard.is_some() }, None));
     };
     let fin = Fitted { cand: c, fits, settings, dir, step: done[cur_idx].step, parent: done[cur_idx].parent.clone() };
     // Ratings for the selection's path (the base model, each step's best) and the final fits.
@@ -754,7 +771,8 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
         common_criteria(&mut pair, &[done[cur_idx].fits.as_slice(), fin.fits.as_slice()]);
         *e = pair.pop().expect("two entries");
     }
-    finish(ds, plane, entries, skipped, steps, chosen, CHOSEN_DIR.into(), final_entry, opts)
+    let out = finish(ds, plane, entries, skipped, steps, chosen, CHOSEN_DIR.into(), final_entry, opts)?;
+    Ok((out, Some(fin.fits)))
 }
 
 /// Every fitted candidate's entry (in order) and the fits behind them.
