@@ -135,12 +135,54 @@ fn ranges(p: &Plot) -> ((f64, f64), (f64, f64)) {
     ((x0, x1), (y0 - m, y1 + m))
 }
 
-/// Render `p` to an SVG document (a string starting with `<svg`).
+/// A legend entry: a band's swatch or a line's stroke, and its label.
+struct Entry<'a> {
+    label: &'a str,
+    color: Rgb,
+    /// A band's fill opacity; `None`: a line.
+    fill: Option<f64>,
+    width: u32,
+    dashed: bool,
+}
+
+/// Legends of more entries than this are drawn below the plot, in columns, where they cover
+/// no curve (a corridor plot has fifteen); shorter ones in the plot's upper left corner.
+pub const LEGEND_INSIDE_MAX: usize = 4;
+/// Width of a legend column below the plot, px.
+const LEGEND_COLUMN_PX: u32 = 190;
+/// Height of a legend row below the plot, px.
+const LEGEND_ROW_PX: u32 = 18;
+
+/// The legend below the plot: `(columns, rows, height px)` for `n` entries on a plot `width` wide.
+pub fn legend_below(n: usize, width: u32) -> (u32, u32, u32) {
+    if n <= LEGEND_INSIDE_MAX {
+        return (0, 0, 0);
+    }
+    let cols = (width.saturating_sub(60) / LEGEND_COLUMN_PX).max(1).min(n as u32);
+    let rows = (n as u32).div_ceil(cols);
+    (cols, rows, rows * LEGEND_ROW_PX + 12)
+}
+
+/// Render `p` to an SVG document (a string starting with `<svg`): `p.height` for the plot, and
+/// below it a legend of more than [`LEGEND_INSIDE_MAX`] entries.
 pub fn render(p: &Plot) -> Result<String> {
+    let mut entries: Vec<Entry> = Vec::new();
+    for b in &p.bands {
+        if let Some(l) = &b.label {
+            entries.push(Entry { label: l, color: b.color, fill: Some(b.opacity), width: 0, dashed: false });
+        }
+    }
+    for l in &p.lines {
+        if let Some(lab) = &l.label {
+            entries.push(Entry { label: lab, color: l.color, fill: None, width: l.width, dashed: l.dashed });
+        }
+    }
+    let (_, rows, legend_h) = legend_below(entries.len(), p.width);
     let mut buf = String::new();
     {
-        let root = SVGBackend::with_string(&mut buf, (p.width, p.height)).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
+        let whole = SVGBackend::with_string(&mut buf, (p.width, p.height + legend_h)).into_drawing_area();
+        whole.fill(&WHITE).map_err(err)?;
+        let (root, below) = whole.split_vertically(p.height);
         let ((x0, x1), (y0, y1)) = ranges(p);
         let mut chart = ChartBuilder::on(&root)
             .caption(&p.title, ("sans-serif", 16))
@@ -215,7 +257,27 @@ pub fn render(p: &Plot) -> Result<String> {
                 });
             }
         }
-        if labelled {
+        if let Some(rows) = std::num::NonZeroU32::new(rows) {
+            // Column by column, below the x axis' label.
+            for (i, e) in entries.iter().enumerate() {
+                let (c, r) = (i as u32 / rows, i as u32 % rows);
+                let x = 60 + (c * LEGEND_COLUMN_PX) as i32;
+                let y = 6 + (r * LEGEND_ROW_PX + LEGEND_ROW_PX / 2) as i32;
+                match e.fill {
+                    Some(o) => below.draw(&Rectangle::new([(x, y - 5), (x + 18, y + 5)], rgb(e.color).mix(o).filled())).map_err(err)?,
+                    None => {
+                        let st = rgb(e.color).stroke_width(e.width);
+                        if e.dashed {
+                            below.draw(&PathElement::new(vec![(x, y), (x + 7, y)], st)).map_err(err)?;
+                            below.draw(&PathElement::new(vec![(x + 11, y), (x + 18, y)], st)).map_err(err)?;
+                        } else {
+                            below.draw(&PathElement::new(vec![(x, y), (x + 18, y)], st)).map_err(err)?;
+                        }
+                    }
+                }
+                below.draw(&Text::new(e.label.to_string(), (x + 24, y - 7), ("sans-serif", 12))).map_err(err)?;
+            }
+        } else if labelled {
             chart
                 .configure_series_labels()
                 .position(SeriesLabelPosition::UpperLeft)
@@ -225,7 +287,7 @@ pub fn render(p: &Plot) -> Result<String> {
                 .draw()
                 .map_err(err)?;
         }
-        root.present().map_err(err)?;
+        whole.present().map_err(err)?;
     }
     Ok(buf)
 }
@@ -247,6 +309,26 @@ mod tests {
         let p = b.polygons();
         assert_eq!(p.len(), 2);
         assert_eq!(p[0], vec![(0.0, 1.0), (1.0, 2.0), (1.0, 0.0), (0.0, 0.0)]);
+    }
+
+    #[test]
+    fn long_legends_go_below_the_plot() {
+        let lines = (0..6)
+            .map(|i| Line { points: vec![(0.0, 0.0), (1.0, i as f64)], color: (0, 0, 200), width: 1, dashed: i % 2 == 0, label: Some(format!("entry {i}")) })
+            .collect();
+        let p = Plot { title: "t".into(), width: 600, height: 300, lines, ..Default::default() };
+        let svg = render(&p).unwrap();
+        let (cols, rows, h) = legend_below(6, 600);
+        assert_eq!((cols, rows), (2, 3));
+        assert!(svg.contains(&format!("height=\"{}\"", 300 + h)), "{}", &svg[..200]);
+        for i in 0..6 {
+            let at = svg.find(&format!(">\nentry {i}\n<")).expect("label drawn");
+            let tag = &svg[svg[..at].rfind("<text").unwrap()..at];
+            let y: f64 = tag.split(" y=\"").nth(1).unwrap().split('"').next().unwrap().parse().unwrap();
+            assert!(y > 300.0 && y < (300 + h) as f64, "entry {i} at y {y}");
+        }
+        // Four entries or fewer stay in the plot.
+        assert_eq!(legend_below(4, 600), (0, 0, 0));
     }
 
     #[test]
