@@ -144,11 +144,17 @@ fn torso_stiffness(model: &serde_json::Value) -> f64 {
 /// fits fit it (before: every set carried the first trial's stiffness).
 #[test]
 fn sets_of_fits_with_mechanisms_refit_their_numbers() {
-    use occufit::compare::mechanisms::{template, Mechanism};
+    use occufit::compare::mechanisms::{free_bounds, template, Mechanism};
     use occufit::fit::{fit_dataset, settings_from_template, RunOptions};
     let (dir, ds) = common::model_dataset(6);
     let fits_dir = dir.path().join("fits");
-    let t = template(&[Mechanism::Lumbar], Plane::Sagittal);
+    let mut t = template(&[Mechanism::Lumbar], Plane::Sagittal);
+    // The user's own search range for the stiffness, narrower than the comparison's: the fits
+    // record it, and the corridor fits refit within it (before, within the comparison's).
+    const OWN: [f64; 2] = [0.0, 150.0];
+    let wide = free_bounds("passive.torso.stiffness_nm_per_rad", Plane::Sagittal).unwrap();
+    assert!(wide[1] > 2.0 * OWN[1], "the comparison's range {wide:?} is wider");
+    t.fit.as_mut().unwrap()["free"]["passive.torso.stiffness_nm_per_rad"] = serde_json::json!(OWN);
     let tpath = dir.path().join("lumbar.json");
     occufit::io::write_json_atomic(&tpath, &t).unwrap();
     let mut settings = fast_settings();
@@ -158,6 +164,9 @@ fn sets_of_fits_with_mechanisms_refit_their_numbers() {
     const K: &str = "passive.torso.stiffness_nm_per_rad";
     let fitted: std::collections::BTreeMap<String, f64> =
         fits.iter().map(|f| (f.record.trial_id.clone(), f.record.parameters.iter().find(|p| p.name == K).expect("the stiffness was fitted").value)).collect();
+    for f in &fits {
+        assert_eq!(f.record.free_bounds.iter().find(|b| b.path == K).map(|b| b.bounds), Some(OWN), "{}: recorded bounds", f.record.trial_id);
+    }
     let first = fitted[&fits[0].record.trial_id];
     assert!(fitted.values().any(|&v| (v - first).abs() > 1e-6 * (1.0 + first)), "the trials' stiffnesses differ: {fitted:?}");
 
@@ -181,6 +190,10 @@ fn sets_of_fits_with_mechanisms_refit_their_numbers() {
             _ => {
                 let names: Vec<&str> = s.model["fit"]["parameters"].as_array().unwrap().iter().map(|p| p["name"].as_str().unwrap()).collect();
                 assert!(names.contains(&K), "{} corridor fit frees the stiffness: {names:?}", s.kind);
+                // Within the fits' recorded range (widened to their values, which lie in it).
+                let b = s.model["fit"]["free_bounds"].as_array().unwrap().iter().find(|f| f["path"] == K).expect("the stiffness' bounds")["bounds"].clone();
+                assert_eq!(b, serde_json::json!(OWN), "{} corridor fit's bounds", s.kind);
+                assert!((OWN[0]..=OWN[1]).contains(&k), "{} corridor fit: {k} N m/rad", s.kind);
             }
         }
     }

@@ -147,6 +147,10 @@ pub fn run(args: Args) -> Result<()> {
         if let Some(d) = c.final_delta_bic_vs_planes_apart_with_mechanisms {
             eprintln!("the selected 2.5D structure against planes-apart with its mechanisms (common samples): BIC {d:+.1}");
         }
+        if let (Some(d), Some(sel)) = (c.final_delta_bic_vs_planes_apart_selected, &c.planes_apart_selection) {
+            let per: Vec<String> = sel.iter().map(|(p, s)| format!("{p} {s}")).collect();
+            eprintln!("the selected 2.5D structure against planes-apart-selected ({}; common samples): BIC {d:+.1}", per.join(", "));
+        }
         eprintln!("chosen: {}; in {:.1} s; results in {}", c.chosen, start.elapsed().as_secs_f64(), out_dir.join("compare.json").display());
         return Ok(());
     }

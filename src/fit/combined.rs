@@ -304,6 +304,7 @@ fn fit_job_q<const Q: usize>(job: &CombinedJob, settings: &FitSettings, dataset_
             ),
         },
         bounds: settings.bounds,
+        free_bounds: problem.space.layout.free().to_vec(),
         seed: settings.seed,
         hash: job.hash.clone(),
         occufit_version: env!("CARGO_PKG_VERSION").into(),

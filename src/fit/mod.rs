@@ -284,6 +284,12 @@ pub struct FitRecord<P = Plane> {
     pub optimizer_description: String,
     /// Search bounds used.
     pub bounds: Bounds,
+    /// The freed model numbers (a template's `free` block, a comparison's mechanisms) with the
+    /// search bounds this fit used, in the order of `parameters`; absent when none was freed
+    /// (and in files of occufit before 0.2, whose readers fall back on `occufit compare`'s
+    /// bounds).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub free_bounds: Vec<free::FreeParam>,
     /// The user's seed (`--seed`), before mixing with the trial id and plane.
     pub seed: u64,
     /// FNV-1a 64 (16 hex digits) of the trial's CSV bytes, the settings, the template, the plane,
@@ -583,6 +589,7 @@ fn fit_job_n<const N: usize>(job: &Job, settings: &FitSettings, dataset_name: &s
             None => optimize::describe_dense(o, problem.has_profile() && job.warm.is_empty(), stand_in),
         },
         bounds: settings.bounds,
+        free_bounds: problem.space.layout.free().to_vec(),
         seed: settings.seed,
         hash: job.hash.clone(),
         occufit_version: env!("CARGO_PKG_VERSION").into(),

@@ -702,17 +702,20 @@ pub struct DefaultsOptions {
     pub structure: Option<ModelFile>,
 }
 
-/// The mechanisms' numbers that the fits of `plane` fitted (their parameters named as
-/// [`crate::compare::mechanisms::free_bounds`] knows them), in the fits' order, each with that
-/// search range widened to hold every fit's value.
+/// The model numbers that the fits of `plane` freed, in the fits' order, each with the search
+/// bounds the first fit recorded (`free_bounds`; for files without them, the parameters named
+/// as [`crate::compare::mechanisms::free_bounds`] knows them, with its bounds), widened to hold
+/// every fit's value.
 fn fitted_block_numbers(fits: &[TrialFit], plane: Plane) -> Vec<FreeParam> {
     let Some(first) = fits.first() else { return Vec::new() };
+    let recorded = |name: &str| first.record.free_bounds.iter().find(|f| f.path == name).map(|f| f.bounds);
     first
         .record
         .parameters
         .iter()
         .filter_map(|p| {
-            let [mut lo, mut hi] = crate::compare::mechanisms::free_bounds(&p.name, plane)?;
+            let [mut lo, mut hi] =
+                if first.record.free_bounds.is_empty() { crate::compare::mechanisms::free_bounds(&p.name, plane)? } else { recorded(&p.name)? };
             for f in fits {
                 if let Some(v) = f.record.parameters.iter().find(|q| q.name == p.name).map(|q| q.value) {
                     (lo, hi) = (lo.min(v), hi.max(v));
