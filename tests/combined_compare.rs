@@ -60,6 +60,23 @@ fn the_matched_combined_series_chooses_the_coupled_body() {
     for id in c["trials"].as_object().unwrap().keys() {
         assert!(cost("chosen", id) <= cost("coupled", id) * 1.01 + 1e-12, "{id}: {} against {}", cost("chosen", id), cost("coupled", id));
     }
+    // Sharded: two shards fit the base structures, the merge run loads them and fits the
+    // selection; the comparison is the same to the last digit (the fits are shard-independent).
+    let sh = tempfile::tempdir().unwrap();
+    let compare = |extra: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_occufit")).arg("compare").arg(&ds).arg("--out").arg(sh.path()).arg("--quiet").args(extra).output().unwrap();
+        assert!(o.status.success(), "{extra:?}: {}", String::from_utf8_lossy(&o.stderr));
+    };
+    compare(&["--shard", "1/2"]);
+    compare(&["--shard", "2/2"]);
+    assert!(!sh.path().join("compare.json").exists(), "a shard writes no comparison");
+    compare(&["--merge"]);
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(sh.path().join("compare.json")).unwrap()).unwrap();
+    assert_eq!(m["chosen"], c["chosen"]);
+    let bics = |v: &serde_json::Value| {
+        v["candidates"].as_array().unwrap().iter().map(|x| (x["name"].as_str().unwrap().to_string(), x["bic"].as_f64().unwrap())).collect::<Vec<_>>()
+    };
+    assert_eq!(bics(&m), bics(&c));
 }
 
 /// A combined series whose body is two planar models run apart (no coupling at all), the

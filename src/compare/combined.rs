@@ -497,6 +497,11 @@ fn template_with(name: &str, set: &[usize]) -> CombinedFile {
 /// Errors: those of the fits, a trial missing from a candidate's fits, I/O errors.
 pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn Observer) -> Result<CombinedComparison> {
     let opts_for = |name: &str| RunOptions { out_dir: base.out_dir.join(name), template: None, template_path: None, ..base.clone() };
+    // The shards fit the three base structures; the selection after them (its steps, the
+    // planes-apart fits with mechanisms, the population pass) is fitted by the run that merges
+    // them (`--merge`), which loads the shards' base fits.
+    let step_base = RunOptions { merge: false, ..base.clone() };
+    let step_for = |name: &str| RunOptions { out_dir: base.out_dir.join(name), template: None, template_path: None, ..step_base.clone() };
     let kernel = |name: &str| template_with(name, &[]);
     let warm_dir = base.out_dir.join("planes-apart-as-2.5d");
     let mut fitted = vec![Fitted { name: "planes-apart".into(), per: fit_planes_apart(ds, &opts_for("planes-apart"), obs, &warm_dir)? }];
@@ -548,7 +553,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
                 set.push(m);
                 set.sort();
                 let name = std::iter::once(kname.clone()).chain(set.iter().map(|&i| MECHANISMS[i].0.to_string())).collect::<Vec<_>>().join("+");
-                let mut opts = opts_for(&name);
+                let mut opts = step_for(&name);
                 opts.settings.free = set.iter().flat_map(|&i| MECHANISMS[i].1.iter().map(|(p, b)| FreeParam { path: (*p).into(), bounds: *b })).collect();
                 opts.settings.warm_from = Some(base.out_dir.join(&fitted[parent].name));
                 // Screening effort (as the planar selection's): a lighter swarm, the parent's
@@ -597,7 +602,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
             None
         } else {
             let name = std::iter::once(CANDIDATES[0].to_string()).chain(current.iter().map(|&i| MECHANISMS[i].0.to_string())).collect::<Vec<_>>().join("+");
-            let per = fit_planes_apart_with(ds, base, &current, &name, obs)?;
+            let per = fit_planes_apart_with(ds, &step_base, &current, &name, obs)?;
             fitted.push(Fitted { name, per });
             Some(fitted.len() - 1)
         };
@@ -636,7 +641,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
             // of the trials that determine them where the trial's BIC supports it.
             let name = fitted[chosen].name.clone();
             let from = base.out_dir.join(&name);
-            let mut opts = opts_for(super::CHOSEN_DIR);
+            let mut opts = step_for(super::CHOSEN_DIR);
             opts.settings.free = current.iter().flat_map(|&i| MECHANISMS[i].1.iter().map(|(p, b)| FreeParam { path: (*p).into(), bounds: *b })).collect();
             opts.settings.population = Some(population_of(&from, &ids)?);
             opts.settings.warm_from = Some(from);
