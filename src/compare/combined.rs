@@ -311,11 +311,8 @@ fn fit_planes_apart_selected(ds: &Dataset, planar: &CompareOptions, obs: &dyn Ob
     // Both planes' chosen fits in one folder, as a planes-apart fit's (`--fits DIR`).
     let dir = planar.out_dir.join(SELECTED);
     for f in &fits {
-        let plane = f.record.plane;
-        let from =
-            crate::fit::fit_file(&planar.out_dir.join(SELECTION_DIR).join(plane.as_str()).join(crate::compare::CHOSEN_DIR), ds, &f.record.trial_id, plane);
-        let bytes = std::fs::read(&from).map_err(|e| Error::io(&from, e))?;
-        crate::io::write_atomic(&crate::fit::fit_file(&dir, ds, &f.record.trial_id, plane), &bytes)?;
+        let bytes = std::fs::read(&f.file).map_err(|e| Error::io(&f.file, e))?;
+        crate::io::write_atomic(&crate::fit::fit_file(&dir, ds, &f.record.trial_id, f.record.plane), &bytes)?;
     }
     crate::io::write_atomic(&dir.join("summary.csv"), crate::fit::summary_csv(&fits).as_bytes())?;
     Ok((Some(planar_info(&fits, rated)), chosen))
@@ -501,7 +498,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
     // planes-apart fits with mechanisms, the population pass) is fitted by the run that merges
     // them (`--merge`), which loads the shards' base fits.
     let step_base = RunOptions { merge: false, ..base.clone() };
-    let step_for = |name: &str| RunOptions { out_dir: base.out_dir.join(name), template: None, template_path: None, ..step_base.clone() };
+    let step_for = |name: &str| RunOptions { merge: false, ..opts_for(name) };
     let kernel = |name: &str| template_with(name, &[]);
     let warm_dir = base.out_dir.join("planes-apart-as-2.5d");
     let mut fitted = vec![Fitted { name: "planes-apart".into(), per: fit_planes_apart(ds, &opts_for("planes-apart"), obs, &warm_dir)? }];

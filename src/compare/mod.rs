@@ -543,7 +543,7 @@ pub fn run_compare(ds: &Dataset, opts: &CompareOptions, obs: &dyn Observer) -> R
     std::fs::create_dir_all(&tdir).map_err(|e| Error::io(&tdir, e))?;
     match &opts.candidates {
         Candidates::Models(paths) => run_models(ds, plane, paths, opts, obs),
-        Candidates::Forward => run_forward(ds, plane, opts, obs),
+        Candidates::Forward => Ok(run_forward(ds, plane, opts, obs)?.0),
     }
 }
 
@@ -620,10 +620,6 @@ fn user_candidates(paths: &[PathBuf]) -> Result<Vec<Candidate>> {
     Ok(v)
 }
 
-fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Observer) -> Result<Outcome> {
-    Ok(run_forward_fits(ds, plane, opts, obs)?.0)
-}
-
 /// The forward selection in one plane of a combined series (the planes-apart fit's own
 /// selection, `compare::combined`): as `occufit compare` on a planar series of that plane's
 /// channels and pulses, files under `opts.out_dir`. Returns the outcome and, when it is done,
@@ -631,10 +627,11 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
 pub(crate) fn select_in_plane(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Observer) -> Result<(Outcome, Option<Vec<TrialFit>>)> {
     let tdir = opts.out_dir.join("templates");
     std::fs::create_dir_all(&tdir).map_err(|e| Error::io(&tdir, e))?;
-    run_forward_fits(ds, plane, opts, obs)
+    run_forward(ds, plane, opts, obs)
 }
 
-fn run_forward_fits(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Observer) -> Result<(Outcome, Option<Vec<TrialFit>>)> {
+/// The forward selection: its outcome and, when it is done, the chosen structure's final fits.
+fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Observer) -> Result<(Outcome, Option<Vec<TrialFit>>)> {
     let skipped: Skipped = Mechanism::ALL.iter().filter_map(|m| m.offered(plane, ds).err().map(|why| (m.name().to_string(), why))).collect();
     let offered: Vec<Mechanism> = Mechanism::ALL.iter().copied().filter(|m| m.offered(plane, ds).is_ok()).collect();
     let cand_of = |set: &[Mechanism]| Candidate {

@@ -708,14 +708,15 @@ pub struct DefaultsOptions {
 /// every fit's value.
 fn fitted_block_numbers(fits: &[TrialFit], plane: Plane) -> Vec<FreeParam> {
     let Some(first) = fits.first() else { return Vec::new() };
-    let recorded = |name: &str| first.record.free_bounds.iter().find(|f| f.path == name).map(|f| f.bounds);
-    first
-        .record
-        .parameters
+    let rec = &first.record;
+    let bounds = |name: &str| match rec.free_bounds.is_empty() {
+        true => crate::compare::mechanisms::free_bounds(name, plane),
+        false => rec.free_bounds.iter().find(|f| f.path == name).map(|f| f.bounds),
+    };
+    rec.parameters
         .iter()
         .filter_map(|p| {
-            let [mut lo, mut hi] =
-                if first.record.free_bounds.is_empty() { crate::compare::mechanisms::free_bounds(&p.name, plane)? } else { recorded(&p.name)? };
+            let [mut lo, mut hi] = bounds(&p.name)?;
             for f in fits {
                 if let Some(v) = f.record.parameters.iter().find(|q| q.name == p.name).map(|q| q.value) {
                     (lo, hi) = (lo.min(v), hi.max(v));

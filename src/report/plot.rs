@@ -226,13 +226,11 @@ pub fn render(p: &Plot) -> Result<String> {
             mesh.x_labels(c.len().max(2));
         }
         mesh.draw().map_err(err)?;
-        let mut labelled = false;
         for b in &p.bands {
             let style = rgb(b.color).mix(b.opacity).filled();
             let polys: Vec<Polygon<(f64, f64)>> = b.polygons().into_iter().map(|pts| Polygon::new(pts, style)).collect();
             let anno = chart.draw_series(polys).map_err(err)?;
             if let Some(l) = &b.label {
-                labelled = true;
                 anno.label(l.as_str()).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 18, y + 5)], style));
             }
         }
@@ -249,7 +247,6 @@ pub fn render(p: &Plot) -> Result<String> {
                 chart.draw_series(LineSeries::new(pts, style)).map_err(err)?
             };
             if let Some(lab) = &l.label {
-                labelled = true;
                 let (c, w, dashed) = (l.color, l.width, l.dashed);
                 anno.label(lab.as_str()).legend(move |(x, y)| {
                     let end = if dashed { x + 8 } else { x + 18 };
@@ -277,7 +274,7 @@ pub fn render(p: &Plot) -> Result<String> {
                 }
                 below.draw(&Text::new(e.label.to_string(), (x + 24, y - 7), ("sans-serif", 12))).map_err(err)?;
             }
-        } else if labelled {
+        } else if !entries.is_empty() {
             chart
                 .configure_series_labels()
                 .position(SeriesLabelPosition::UpperLeft)
