@@ -90,17 +90,8 @@ fn planes_apart_series(dir: &std::path::Path, n: usize, joints: [&str; 2]) {
     use occufit::modelfile::{blocks::PassiveJoint, Gains, ModelFile, SegmentRef};
     use occufit::signal::{Plane, Pulse};
     let t: Vec<f64> = (0..=300).map(|i| -0.5 + i as f64 * 0.01).collect();
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut noise = move || {
-        // Box-Muller on a 64-bit LCG.
-        let mut u = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-        };
-        let (a, b) = (u(), u());
-        0.05 * (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
-    };
-    let mut trials = Vec::new();
+    let mut noise = gaussian(0x2545_f491_4f6c_dd1d);
+    let mut csvs = Vec::new();
     for k in 0..n {
         let f = 0.8 + 0.45 * k as f64 / (n - 1) as f64;
         let side = if k % 3 == 1 { -1.0 } else { 1.0 };
@@ -137,19 +128,41 @@ fn planes_apart_series(dir: &std::path::Path, n: usize, joints: [&str; 2]) {
                 t[i],
                 ax_g[i],
                 ay_g[i],
-                cols[0][i] + noise(),
-                cols[2][i] + noise(),
-                cols[1][i] + noise(),
-                cols[3][i] + noise()
+                cols[0][i] + noise(0.05),
+                cols[2][i] + noise(0.05),
+                cols[1][i] + noise(0.05),
+                cols[3][i] + noise(0.05)
             ));
         }
-        let id = format!("A{:02}", k + 1);
+        csvs.push(csv);
+    }
+    write_combined_dataset(dir, "planes apart with passive joints (synthetic)", "none", "A", &csvs);
+}
+
+/// Seeded Gaussian noise, `noise(sigma)` (Box-Muller on a 64-bit LCG).
+fn gaussian(mut seed: u64) -> impl FnMut(f64) -> f64 {
+    move |sigma| {
+        let mut u = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let (a, b) = (u(), u());
+        sigma * (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+    }
+}
+
+/// The trials' CSVs as `<prefix>01.csv`, ... (one subject each, onset at 0) and a combined
+/// `dataset.json` naming them, in data-format.md's layout.
+fn write_combined_dataset(dir: &std::path::Path, name: &str, restraint: &str, prefix: &str, csvs: &[String]) {
+    let mut trials = Vec::new();
+    for (k, csv) in csvs.iter().enumerate() {
+        let id = format!("{prefix}{:02}", k + 1);
         std::fs::write(dir.join(format!("{id}.csv")), csv).unwrap();
         trials.push(
             serde_json::json!({"id": id, "file": format!("{id}.csv"), "subject": {"id": format!("S{k}")}, "awareness": "unaware", "trial": 1, "onset_s": 0.0}),
         );
     }
-    let ds = serde_json::json!({"name": "planes apart with passive joints (synthetic)", "maneuver": "combined", "speed_kmh": 50, "restraint": "none", "seat": "none", "trials": trials});
+    let ds = serde_json::json!({"name": name, "maneuver": "combined", "speed_kmh": 50, "restraint": restraint, "seat": "none", "trials": trials});
     std::fs::write(dir.join("dataset.json"), serde_json::to_string_pretty(&ds).unwrap()).unwrap();
 }
 
@@ -210,4 +223,111 @@ fn a_body_apart_with_other_joints_per_plane_is_chosen_by_its_own_selection() {
     let o = run(&["types", ds, "--compare", dir.path().to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("--fits of its folder `{chosen}`")), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// A combined series of the coupled 2.5D surrogate itself with a shoulder belt over its left
+/// shoulder (the geometry of the selection's `belt-left`, 20 kN/m, 5 mm slack), 0.8 g braking
+/// with 0.9 g lateral to either side, 0.05 deg of (seeded) noise on the angles; the trials record
+/// the belt force (0.005 kN of noise).
+fn belted_series(dir: &std::path::Path, n: usize) {
+    use occufit::modelfile::combined::{Belt25, CombinedFile, ReactionTime};
+    use occufit::modelfile::{Gains, SegmentRef};
+    let t: Vec<f64> = (0..=300).map(|i| -0.5 + i as f64 * 0.01).collect();
+    let mut noise = gaussian(0x9e37_79b9_7f4a_7c15);
+    let mut csvs = Vec::new();
+    for k in 0..n {
+        let f = 0.8 + 0.45 * k as f64 / (n - 1) as f64;
+        let side = if k % 2 == 1 { -1.0 } else { 1.0 };
+        let ramp = |x: f64| if x <= 0.0 { 0.0 } else { (x / 0.15).min(1.0) };
+        let ax_g: Vec<f64> = t.iter().map(|&x| -0.8 * ramp(x)).collect();
+        let ay_g: Vec<f64> = t.iter().map(|&x| side * 0.9 * ramp(x)).collect();
+        let mut m = CombinedFile::default_model();
+        let g = |kp_l: f64, kd_l: f64, kp_h: f64, kd_h: f64| Gains { kp_low: kp_l * f, kd_low: kd_l * f, kp_high: kp_h * f, kd_high: kd_h * f };
+        m.controller.gains.sagittal = vec![g(25.0, 7.0, 70.0, 14.0), g(35.0, 6.0, 90.0, 15.0)];
+        m.controller.gains.lateral = vec![g(30.0, 8.0, 80.0, 15.0), g(40.0, 6.0, 100.0, 15.0)];
+        m.controller.reaction_time_s = ReactionTime::Both(0.10 + 0.01 * k as f64);
+        m.controller.onset_s = Some(0.0);
+        m.belt = Some(Belt25 {
+            segment: SegmentRef::Name("torso".into()),
+            at_m: 0.38,
+            offset_m: None,
+            offset_x_m: Some(0.10),
+            offset_y_m: Some(0.08),
+            anchor_m: vec![-0.20, 0.15, 0.55],
+            stiffness_n_per_m: 20000.0,
+            damping_ns_per_m: 0.0,
+            slack_m: 0.005,
+            retraction_m: Vec::new(),
+        });
+        let loads = occufit::signal::Loads::new(t.clone(), ax_g.iter().map(|a| a * 9.80665).collect(), ay_g.iter().map(|a| a * 9.80665).collect()).unwrap();
+        let tr = occufit::sim::combined::simulate(&m, &loads, &t, &occufit::sim::SimOptions::default()).unwrap();
+        let col = |name: &str| &tr.angles_deg[tr.columns.iter().position(|c| c == name).unwrap()];
+        let belt = tr.belt_force_kn.clone().unwrap();
+        let mut csv = String::from("time_s,accel_x_g,accel_y_g,torso_pitch_deg,torso_roll_deg,head_pitch_deg,head_roll_deg,belt_force_kN\n");
+        for i in 0..t.len() {
+            csv.push_str(&format!(
+                "{:.2},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.4}\n",
+                t[i],
+                ax_g[i],
+                ay_g[i],
+                col("torso_pitch_deg")[i] + noise(0.05),
+                col("torso_roll_deg")[i] + noise(0.05),
+                col("head_pitch_deg")[i] + noise(0.05),
+                col("head_roll_deg")[i] + noise(0.05),
+                belt[i] + noise(0.005)
+            ));
+        }
+        csvs.push(csv);
+    }
+    write_combined_dataset(dir, "coupled surrogate with a left shoulder belt (synthetic)", "three_point", "B", &csvs);
+}
+
+#[test]
+fn a_belted_body_is_given_the_belt_over_its_own_shoulder_and_the_recorded_force_checks_it() {
+    // The 2.5D selection offers a shoulder belt over either shoulder where the series has one
+    // (before, it offered none, and a belted body's belt was left to the other mechanisms). The
+    // recorded belt force is not in the criterion; each belt structure is checked against it.
+    let data = tempfile::tempdir().unwrap();
+    belted_series(data.path(), 6);
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_occufit")).arg("compare").arg(data.path()).arg("--out").arg(dir.path()).arg("--quiet").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("compare.json")).unwrap()).unwrap();
+    let cands = c["candidates"].as_array().unwrap();
+    for x in cands {
+        eprintln!(
+            "{:<40} BIC {:>10.1}  delta {:>9.1}  median cost {:.4}  belt {}",
+            x["name"].as_str().unwrap(),
+            x["bic"],
+            x["delta_bic"],
+            x["median_cost"],
+            x["belt_force_check"]
+        );
+    }
+    let chosen = c["chosen"].as_str().unwrap();
+    eprintln!("chosen {chosen}");
+    let by = |n: &str| cands.iter().find(|x| x["name"] == n).unwrap_or_else(|| panic!("no candidate {n}"));
+    // Step 1 tries both shoulders; the body's own is taken, the other never joins it.
+    let (left, right) = (by("coupled+belt-left"), by("coupled+belt-right"));
+    assert!(left["bic"].as_f64().unwrap() < right["bic"].as_f64().unwrap() - 10.0, "left {} right {}", left["bic"], right["bic"]);
+    let steps = c["steps"].as_array().unwrap();
+    assert!(steps.iter().any(|s| s[0] == "coupled+belt-left" && s[3] == true), "{steps:?}");
+    assert!(steps.iter().all(|s| !(s[0].as_str().unwrap().contains("belt-left") && s[0].as_str().unwrap().contains("belt-right"))));
+    assert!(chosen.split('+').any(|m| m == "belt-left"), "chosen {chosen}");
+    // Not through the belt-force channel: the criterion has the four angles only.
+    for id in c["trials"].as_object().unwrap().keys() {
+        let f: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("coupled+belt-left").join(format!("{id}.json"))).unwrap()).unwrap();
+        let chans: Vec<&str> = f["fit"]["information"]["channels"].as_array().unwrap().iter().map(|x| x["name"].as_str().unwrap()).collect();
+        assert!(chans.iter().all(|n| n.ends_with("_deg")), "{id}: {chans:?}");
+    }
+    // The belt's prediction of the recorded force (20 kN/m fitted as a free stiffness on the true
+    // geometry): close for the body's own shoulder, worse for the other; none for structures
+    // without a belt.
+    let check = |x: &serde_json::Value| (x["belt_force_check"]["median_rmse_kN"].as_f64().unwrap(), x["belt_force_check"]["median_iso18571"].as_f64().unwrap());
+    let (l_rmse, l_iso) = check(left);
+    let (r_rmse, _) = check(right);
+    assert!(left["belt_force_check"]["trials"] == 6, "{}", left["belt_force_check"]);
+    assert!(l_iso >= 0.8 && l_rmse < r_rmse, "left {l_rmse} kN ISO {l_iso}, right {r_rmse} kN");
+    assert!(by("coupled")["belt_force_check"].is_null());
 }

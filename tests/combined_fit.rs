@@ -123,3 +123,80 @@ fn a_warm_start_with_a_tr_per_plane_starts_a_one_tr_fit_from_each() {
     let got = f["controller"]["reaction_time_s"].as_f64().unwrap();
     assert!((got - tr).abs() < 0.002, "Tr {got} s, truth {tr} s");
 }
+
+#[test]
+fn a_combined_templates_fit_block_frees_its_numbers_and_bad_entries_exit_2_naming_the_field() {
+    // Before, a combined template's `fit` block was ignored: a freed number was not fitted and a
+    // path that names nothing passed silently.
+    use occufit::modelfile::combined::{Belt25, CombinedFile};
+    let dir = tempfile::tempdir().unwrap();
+    let id = "V01";
+    let write = |name: &str, fit: serde_json::Value| {
+        let mut m = CombinedFile::default_model();
+        m.belt = Some(Belt25 {
+            segment: occufit::modelfile::SegmentRef::Name("torso".into()),
+            at_m: 0.38,
+            offset_m: None,
+            offset_x_m: Some(0.10),
+            offset_y_m: Some(0.08),
+            anchor_m: vec![-0.20, 0.15, 0.55],
+            stiffness_n_per_m: 0.0,
+            damping_ns_per_m: 0.0,
+            slack_m: 0.01,
+            retraction_m: Vec::new(),
+        });
+        m.fit = Some(fit);
+        let p = dir.path().join(name);
+        std::fs::write(&p, serde_json::to_string_pretty(&m).unwrap()).unwrap();
+        p
+    };
+    let run = |t: &Path, out: &str| {
+        Command::new(env!("CARGO_BIN_EXE_occufit"))
+            .arg("fit")
+            .arg(fixture())
+            .arg("--model")
+            .arg(t)
+            .arg("--out")
+            .arg(dir.path().join(out))
+            .args(["--trials", id, "--particles", "8", "--iterations", "2", "--quiet"])
+            .output()
+            .unwrap()
+    };
+    let good = write(
+        "good.json",
+        serde_json::json!({"free": {"belt.stiffness_n_per_m": [0.0, 100000.0], "belt.slack_m": [0.0, 0.06]}, "channel_weights": [1.0, 1.0, 1.0, 1.0]}),
+    );
+    let o = run(&good, "good");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let f: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("good").join(format!("{id}.json"))).unwrap()).unwrap();
+    let names: Vec<&str> = f["fit"]["parameters"].as_array().unwrap().iter().map(|p| p["name"].as_str().unwrap()).collect();
+    assert_eq!(names.len(), 19, "{names:?}");
+    assert!(names.contains(&"belt.stiffness_n_per_m") && names.contains(&"belt.slack_m"), "{names:?}");
+    let bounds: Vec<(String, [f64; 2])> = f["fit"]["free_bounds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| (b["path"].as_str().unwrap().to_string(), serde_json::from_value(b["bounds"].clone()).unwrap()))
+        .collect();
+    // (The block's keys in the order serde_json's map keeps them: sorted.)
+    assert_eq!(bounds, vec![("belt.slack_m".to_string(), [0.0, 0.06]), ("belt.stiffness_n_per_m".to_string(), [0.0, 100000.0])]);
+    for (name, fit, field, says) in [
+        ("unknown.json", serde_json::json!({"free": {"belt.anchor_m": [0.0, 1.0]}}), "fit.free.belt.anchor_m", "not a number a 2.5D fit frees"),
+        (
+            "absent.json",
+            serde_json::json!({"free": {"contacts.backrest.stiffness_n_per_m": [0.0, 1e5]}}),
+            "fit.free.contacts.backrest.stiffness_n_per_m",
+            "no entry",
+        ),
+        ("gain.json", serde_json::json!({"free": {"controller.gains.sagittal": [0.0, 1.0]}}), "fit.free.controller.gains.sagittal", "always fitted"),
+        ("weights.json", serde_json::json!({"channel_weights": [1.0, 1.0]}), "fit.channel_weights", "one per angle channel"),
+        ("bounds.json", serde_json::json!({"bounds": {"kp": [5.0, 1.0]}}), "fit.bounds", ""),
+    ] {
+        let t = write(name, fit);
+        let o = run(&t, name);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains(name) && err.contains(&format!("field `{field}`")) && err.contains(says), "{name}: {err}");
+        assert!(!dir.path().join(name).join(format!("{id}.json")).exists(), "{name}: a fit was written");
+    }
+}

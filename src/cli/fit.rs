@@ -86,7 +86,11 @@ pub fn fit_any(ds: &crate::data::Dataset, args: &Args, user: Option<AnyModel>, o
                 ds.maneuver.as_str()
             )));
         }
-        let opts = run_options_with(args, None)?;
+        let mut opts = run_options_with(args, None)?;
+        // A combined template's own `fit` block (bounds, channel weights, freed numbers).
+        if let (Some(AnyModel::Combined(_)), Some(path)) = (&user, &args.model) {
+            crate::fit::settings_from_combined_template(&template, path, &mut opts.settings)?;
+        }
         let fits = crate::fit::combined::fit_dataset(ds, &opts, &template, obs)?;
         return Ok((Fits::Combined(fits), opts.out_dir));
     }

@@ -17,11 +17,15 @@
 //! The forward selection then goes on from the better 2.5D structure (also when the
 //! planes-apart fit won the base round: a bare 2.5D kernel lacks what the selection adds) in the
 //! 2.5D form of the planar selection's mechanisms: an activation lag, a second lag, a neural delay, the head's
-//! reference weight, passive lumbar and neck joints (both planes), a backrest and two lateral
-//! bolsters, each added at its no-effect value with the parent's fits as
+//! reference weight, passive lumbar and neck joints (both planes), a backrest, two lateral
+//! bolsters and, where the series has a shoulder belt (`restraint` or a recorded
+//! `belt_force_kN`), a belt with a 3D D-ring over the left or the right shoulder (one of the
+//! two: `belt-left`, `belt-right`), each added at its no-effect value with the parent's fits as
 //! warm starts (so a child never fits worse than its parent), by the planar rule: the best
 //! child is taken when its total BIC is lower by more than 10 + 2 per trial and it lowers the
-//! BIC of at least a quarter of the trials (and three). The planes-apart fit is then given the
+//! BIC of at least a quarter of the trials (and three); every mechanism not yet in is tried at
+//! every step. A recorded belt force is not in the criterion:
+//! each structure with a belt is checked against it ([`super::BELT_CHECK`]). The planes-apart fit is then given the
 //! selected structure's mechanisms in their planar form (`planes-apart+<mechanisms>`: the planar
 //! selection's blocks, per plane where they act), and the final choice is the lowest total BIC,
 //! on their common samples, of the selected 2.5D structure, the planes-apart fit, the
@@ -32,7 +36,7 @@
 //! move at least 3 deg).
 
 use crate::compare::mechanisms::Mechanism;
-use crate::compare::{Candidates, CompareOptions, Outcome};
+use crate::compare::{belt_check_of, belt_totals, BeltCheck, BeltTotals, Candidates, CompareOptions, Outcome};
 use crate::data::Dataset;
 use crate::error::{Error, Result};
 use crate::fit::combined::fit_dataset as fit_combined;
@@ -87,6 +91,10 @@ pub struct CombinedCandidate {
     pub at_bound_fraction: f64,
     /// Its fits (a folder under the comparison's).
     pub fits_dir: String,
+    /// A structure with a belt on a series that records `belt_force_kN`: its belt force against
+    /// the recording ([`super::BELT_CHECK`]), beside the criterion, not in it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub belt_force_check: Option<BeltTotals>,
 }
 
 /// The comparison's result (`compare.json`).
@@ -151,6 +159,9 @@ struct TrialInfo {
     at_bound: usize,
     /// Channel -> (ISO/TS 18571 overall, peak |measured| deg).
     ratings: BTreeMap<String, (f64, f64)>,
+    /// The recorded belt force against the fit's (a 2.5D structure with a belt, a trial that
+    /// records it).
+    belt: Option<BeltCheck>,
 }
 
 fn add_info(t: &mut TrialInfo, info: &Option<InformationCriteria>, params: usize, cost: f64, at_bound: usize) {
@@ -169,7 +180,7 @@ fn add_info(t: &mut TrialInfo, info: &Option<InformationCriteria>, params: usize
 }
 
 fn new_info() -> TrialInfo {
-    TrialInfo { channels: BTreeMap::new(), k: 0, cost: 0.0, at_bound: 0, ratings: BTreeMap::new() }
+    TrialInfo { channels: BTreeMap::new(), k: 0, cost: 0.0, at_bound: 0, ratings: BTreeMap::new(), belt: None }
 }
 
 /// ISO/TS 18571 of every angle target of an evaluation: channel -> (overall, peak).
@@ -237,6 +248,7 @@ pub fn planar_mechanism(name: &str, plane: Plane) -> Option<Mechanism> {
         ("neck", _) => Some(Mechanism::Neck),
         ("backrest", Plane::Sagittal) => Some(Mechanism::Backrest),
         ("supports", Plane::Lateral) => Some(Mechanism::Supports),
+        ("belt-left" | "belt-right", Plane::Sagittal) => Some(Mechanism::Belt),
         _ => None,
     }
 }
@@ -369,25 +381,43 @@ fn population_of(dir: &Path, ids: &[String]) -> Result<crate::fit::Population> {
 fn fit_25d(ds: &Dataset, opts: &RunOptions, template: &CombinedFile, name: &str, obs: &dyn Observer) -> Result<BTreeMap<String, TrialInfo>> {
     let fits = fit_combined(ds, opts, template, &Prefixed { inner: obs, prefix: name.into() })?;
     let jobs = crate::fit::combined::jobs(ds, &RunOptions { shard: None, ..opts.clone() }, template)?;
-    let rated: Vec<Option<BTreeMap<String, (f64, f64)>>> = fits
+    let rated: Vec<(Ratings, Option<BeltCheck>)> = fits
         .par_iter()
         .map(|f| {
-            let job = jobs.iter().find(|j| j.trial.id == f.record.trial_id)?;
-            crate::with_combined_size!(template.segments.len(), Q => {
-                let p = crate::fit::combined::build_problem::<Q>(job, &opts.settings).ok()?;
-                let ev = p.evaluate_values(&crate::fit::combined::pack(&p.space.layout, &f.model));
-                Some(rate_targets(&p.targets, &p.out_times, &ev))
-            })
+            let Some(job) = jobs.iter().find(|j| j.trial.id == f.record.trial_id) else { return (None, None) };
+            let ratings = crate::with_combined_size!(template.segments.len(), Q => {
+                crate::fit::combined::build_problem::<Q>(job, &opts.settings).ok().map(|p| {
+                    let ev = p.evaluate_values(&crate::fit::combined::pack(&p.space.layout, &f.model));
+                    rate_targets(&p.targets, &p.out_times, &ev)
+                })
+            });
+            (ratings, belt_check_25d(job.trial, f, opts.settings.fit_belt_force))
         })
         .collect();
     let mut per: BTreeMap<String, TrialInfo> = BTreeMap::new();
-    for (f, r) in fits.iter().zip(rated) {
+    for (f, (r, belt)) in fits.iter().zip(rated) {
         let rec = &f.record;
         let t = per.entry(rec.trial_id.clone()).or_insert_with(new_info);
         add_info(t, &rec.information, rec.parameters.len(), rec.cost, rec.parameters.iter().filter(|p| p.at_bound).count());
         t.ratings = r.unwrap_or_default();
+        t.belt = belt;
     }
     Ok(per)
+}
+
+/// A 2.5D fit's belt force over its window against the trial's recording ([`super::BELT_CHECK`]):
+/// `None` without a belt in the fitted model or a recorded belt force, or when it does not
+/// simulate.
+fn belt_check_25d(trial: &crate::data::Trial, f: &crate::fit::combined::CombinedFit, fitted: bool) -> Option<BeltCheck> {
+    let (Some(rec), Some(_)) = (&trial.belt_force_kn, &f.model.belt) else { return None };
+    let r = crate::data::preprocess::window_range(&trial.time_s, f.record.onset_s, f.record.window_s);
+    let times = &trial.time_s[r.clone()];
+    let mut m = f.model.clone();
+    m.fit = None;
+    m.controller.onset_s = Some(f.record.onset_s);
+    let loads = crate::fit::combined::loads_of(trial).ok()?;
+    let sim = crate::sim::combined::simulate(&m, &loads, times, &crate::sim::SimOptions::default()).ok()?;
+    belt_check_of(times, &rec[r], sim.belt_force_kn.as_deref()?, fitted)
 }
 
 /// Per trial, the BIC of every member of `set` over the four angle channels, the channel
@@ -423,12 +453,14 @@ fn bics(set: &[&Fitted]) -> Result<Vec<BTreeMap<String, f64>>> {
 
 /// The 2.5D mechanisms of the forward selection, with the planar selection's search bounds:
 /// name and freed numbers with their bounds. The passive joints act in both planes; the
-/// backrest and the two bolsters are the walls of `occufit model --example --plane combined`.
+/// backrest and the two bolsters are the walls of `occufit model --example --plane combined`,
+/// the belts its shoulder belt over either shoulder (offered only with a shoulder belt,
+/// [`offered`]).
 /// A freed number's path and search bounds.
 pub type Freed = (&'static str, [f64; 2]);
 
 /// See the item's documentation above.
-pub const MECHANISMS: [(&str, &[Freed]); 8] = [
+pub const MECHANISMS: [(&str, &[Freed]); 10] = [
     ("lag", &[("controller.activation.activation_tau_s", [0.0, 0.2])]),
     ("lag2", &[("controller.activation.excitation_tau_s", [0.0, 0.1])]),
     ("delay", &[("controller.neural_delay_s", [0.0, 0.06])]),
@@ -445,7 +477,21 @@ pub const MECHANISMS: [(&str, &[Freed]); 8] = [
             ("contacts.bolster_right.damping_ns_per_m", [0.0, 3000.0]),
         ],
     ),
+    ("belt-left", &[("belt.stiffness_n_per_m", [0.0, 100000.0]), ("belt.slack_m", [0.0, 0.06])]),
+    ("belt-right", &[("belt.stiffness_n_per_m", [0.0, 100000.0]), ("belt.slack_m", [0.0, 0.06])]),
 ];
+
+/// Whether the selection offers mechanism `m` (a [`MECHANISMS`] index) after `current`: the
+/// second lag after the first, the head's reference weight on a chain of two or more segments,
+/// a shoulder belt (over either shoulder, one of them) only where the series has one.
+fn offered(m: usize, current: &[usize], n_seg: usize, shoulder_belt: bool) -> bool {
+    let name = MECHANISMS[m].0;
+    let is_belt = |i: usize| MECHANISMS[i].0.starts_with("belt");
+    !current.contains(&m)
+        && (name != "lag2" || current.iter().any(|&i| MECHANISMS[i].0 == "lag"))
+        && (name != "head-weight" || n_seg >= 2)
+        && (!is_belt(m) || (shoulder_belt && !current.iter().any(|&i| is_belt(i))))
+}
 
 /// The kernel `name` (`planar` or `coupled`) with the blocks of the mechanisms `set` at their
 /// no-effect values (zero stiffness and damping: inert, so a parent's fit is exactly a child's).
@@ -469,6 +515,21 @@ fn template_with(name: &str, set: &[usize]) -> CombinedFile {
                     .clone();
                 (p.stiffness_nm_per_rad, p.cubic_nm_per_rad3, p.damping_nms_per_rad) = (0.0, 0.0, 0.0);
                 t.passive.get_or_insert_with(Vec::new).push(p);
+            }
+            side @ ("belt-left" | "belt-right") => {
+                // The example's shoulder belt (its D-ring 0.20 m behind, 0.15 m to the side of
+                // and 0.55 m above L4/L5, the belt point 0.38 m up the torso, 0.10 m in front of
+                // and 0.08 m to the side of its axis) over the named shoulder (y to the left),
+                // inert: no stiffness, damping or retraction; its slack (0 to 60 mm) is fitted
+                // with the stiffness (a belt's slack differs from car to car and occupant to
+                // occupant: series B's is 40 mm), starting at 10 mm.
+                let y = if side == "belt-left" { 1.0 } else { -1.0 };
+                let mut b = ex.belt.clone().expect("example belt");
+                b.offset_y_m = Some(0.08 * y);
+                b.anchor_m = vec![-0.20, 0.15 * y, 0.55];
+                (b.stiffness_n_per_m, b.damping_ns_per_m, b.slack_m) = (0.0, 0.0, 0.01);
+                b.retraction_m.clear();
+                t.belt = Some(b);
             }
             "backrest" | "supports" => {
                 for c in ex.contacts.as_ref().expect("example") {
@@ -538,9 +599,12 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
         let n = ids.len() as f64;
         let need = ((ids.len() as f64 / 4.0).ceil() as usize).max(3).min(ids.len());
         let n_seg = CombinedFile::default_model().segments.len();
+        let shoulder_belt = super::mechanisms::has_shoulder_belt(ds);
         loop {
-            let options: Vec<usize> =
-                (0..MECHANISMS.len()).filter(|m| !current.contains(m) && (*m != 1 || current.contains(&0)) && (*m != 3 || n_seg >= 2)).collect();
+            // Every mechanism not yet in is tried at every step (no planar-style dropping of one
+            // that failed twice: on series B the bolsters raised the BIC at steps 2 and 3 and
+            // were taken at step 7).
+            let options: Vec<usize> = (0..MECHANISMS.len()).filter(|&m| offered(m, &current, n_seg, shoulder_belt)).collect();
             if options.is_empty() {
                 break;
             }
@@ -558,6 +622,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
                 let o = &mut opts.settings.optimizer;
                 o.particles = (o.particles / 4).max(8);
                 o.iterations = (o.iterations / 2).max(10);
+                o.probe_starts = 2;
                 let per = fit_25d(ds, &opts, &template_with(&kname, &set), &name, obs)?;
                 children.push((Fitted { name: name.clone(), per }, set));
             }
@@ -685,12 +750,13 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
                 rated_0_8,
                 at_bound_fraction: per.values().map(|t| t.at_bound).sum::<usize>() as f64 / params.max(1) as f64,
                 fits_dir: if f.name.ends_with(PASS_SUFFIX) { super::CHOSEN_DIR.to_string() } else { f.name.clone() },
+                belt_force_check: belt_totals(per.values().filter_map(|t| t.belt.as_ref())),
             }
         })
         .collect();
     let out = CombinedComparison {
         dataset: ds.dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
-        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with common effective sample sizes (per trial those of the compared candidate with the lowest cost: of the three base structures, then of the parent and its children at each step), k = fitted parameters + one variance per channel; summed over the trials; forward selection of lag, lag2, delay, head-weight, lumbar, neck, backrest and supports from the better of planar and coupled (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three); chosen: of the selected 2.5D structure, the planes-apart fit (when the selection added mechanisms) the planes-apart fit with the same mechanisms in their planar form and (when either plane's selection added one) the planes-apart fit with the planar forward selection's choice in each plane (planes-apart-selected), the lowest total BIC on their common samples".into(),
+        criterion: "per trial the BIC of the four angle channels (Gaussian, AR(1) effective samples), every candidate's channel variances counted with common effective sample sizes (per trial those of the compared candidate with the lowest cost: of the three base structures, then of the parent and its children at each step), k = fitted parameters + one variance per channel; summed over the trials; forward selection of lag, lag2, delay, head-weight, lumbar, neck, backrest, supports and (with a shoulder belt) belt-left or belt-right from the better of planar and coupled (a step needs a total BIC change below -(10 + 2 per trial) and a lower BIC in a quarter of the trials and at least three; every mechanism not yet in is tried at every step); a recorded belt force is not in the criterion (belt_force_check: the belt structures' prediction of it); chosen: of the selected 2.5D structure, the planes-apart fit (when the selection added mechanisms) the planes-apart fit with the same mechanisms in their planar form and (when either plane's selection added one) the planes-apart fit with the planar forward selection's choice in each plane (planes-apart-selected), the lowest total BIC on their common samples".into(),
         candidates,
         steps,
         chosen: fitted[chosen].name.clone(),

@@ -943,12 +943,18 @@ fn window_cost(w: &Window) -> f64 {
 
 fn belt_check(w: &Window, fitted: bool) -> Option<BeltCheck> {
     let (rec, sim) = w.belt.as_ref()?;
+    belt_check_of(&w.times, rec, sim, fitted)
+}
+
+/// A recorded belt force (`None`: a gap) against a simulated one at the same `times` (kN):
+/// [`BELT_CHECK`] over the recorded samples; `None` with fewer than two of them.
+pub(crate) fn belt_check_of(times: &[f64], recorded: &[Option<f64>], simulated: &[f64], fitted: bool) -> Option<BeltCheck> {
     let (mut tt, mut ty, mut cy) = (Vec::new(), Vec::new(), Vec::new());
-    for (i, y) in rec.iter().enumerate() {
+    for ((t, y), c) in times.iter().zip(recorded).zip(simulated) {
         if let Some(y) = y {
-            tt.push(w.times[i]);
+            tt.push(*t);
             ty.push(*y);
-            cy.push(sim[i]);
+            cy.push(*c);
         }
     }
     if ty.len() < 2 {
@@ -962,6 +968,12 @@ fn belt_check(w: &Window, fitted: bool) -> Option<BeltCheck> {
         iso18571: rate((&tt, &ty), (&tt, &cy)).ok().map(|r| r.overall),
         fitted,
     })
+}
+
+/// The medians of a candidate's belt-force checks over the trials (`None` without any).
+pub(crate) fn belt_totals<'a>(checks: impl Iterator<Item = &'a BeltCheck>) -> Option<BeltTotals> {
+    let (mut rm, mut iso): (Vec<f64>, Vec<f64>) = checks.map(|b| (b.rmse_kn, b.iso18571.unwrap_or(0.0))).unzip();
+    (!rm.is_empty()).then(|| BeltTotals { trials: rm.len(), median_rmse_kn: median(&mut rm), median_iso18571: median(&mut iso) })
 }
 
 /// Whether an entry's channels get their ISO/TS 18571 ratings (at 10 kHz with DTW they are most of
@@ -1084,11 +1096,7 @@ fn candidate_entry(
         identified_fraction: trials.iter().map(|t| t.identified.len()).sum::<usize>() as f64 / n_all.max(1) as f64,
         prediction_mean_cost: (!preds.is_empty()).then(|| preds.iter().sum::<f64>() / preds.len() as f64),
         prediction_trials: preds.len(),
-        belt_force_check: {
-            let mut rm: Vec<f64> = trials.iter().filter_map(|t| t.belt_force_check.as_ref().map(|b| b.rmse_kn)).collect();
-            let mut iso: Vec<f64> = trials.iter().filter_map(|t| t.belt_force_check.as_ref().map(|b| b.iso18571.unwrap_or(0.0))).collect();
-            (!rm.is_empty()).then(|| BeltTotals { trials: rm.len(), median_rmse_kn: median(&mut rm), median_iso18571: median(&mut iso) })
-        },
+        belt_force_check: belt_totals(trials.iter().filter_map(|t| t.belt_force_check.as_ref())),
     };
     Ok(CandidateEntry {
         name: c.name.clone(),

@@ -221,8 +221,15 @@ fn fit_job_q<const Q: usize>(job: &CombinedJob, settings: &FitSettings, dataset_
         }
         pack(lay, &m)
     };
-    let warm_units: Vec<Vec<f64>> =
-        job.warm.iter().map(|w| warm_values(w).iter().enumerate().map(|(i, &v)| problem.space.unit(i, v).clamp(0.0, 1.0)).collect()).collect();
+    // Each warm start, and its probes of the numbers its own fit did not fit (as the planar fit's).
+    let warm_units: Vec<Vec<f64>> = job
+        .warm
+        .iter()
+        .flat_map(|w| {
+            let u = warm_values(w).iter().enumerate().map(|(i, &v)| problem.space.unit(i, v).clamp(0.0, 1.0)).collect();
+            super::with_probes(u, lay.names(), w.fit.as_ref(), settings.optimizer.probe_starts)
+        })
+        .collect();
     let snap = |mut v: Vec<f64>| {
         let first = lay.names().len() - lay.free().len();
         for (i, f) in lay.free().iter().enumerate() {

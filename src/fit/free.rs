@@ -35,12 +35,41 @@ impl FreeParam {
 /// block's order. Every path must name a number of the template and every bound pair be finite
 /// with lower < upper.
 pub fn free_params(template: &ModelFile, path: &Path) -> Result<Vec<FreeParam>> {
-    let Some(fit) = &template.fit else { return Ok(Vec::new()) };
+    let mut json = serde_json::to_value(template).map_err(|e| Error::Invalid(e.to_string()))?;
+    free_entries(template.fit.as_ref(), path, |p| match lookup(&mut json, p) {
+        Ok(v) if v.is_number() => Ok(()),
+        Ok(v) => Err(format!("`{p}` is {v}, not a number; expected the path of a number of the model file")),
+        Err(m) => Err(m),
+    })
+}
+
+/// The `fit.free` block of a combined (2.5D) template, as [`free_params`]: every path must be
+/// one a 2.5D fit frees ([`is_free_path`]) of an entry the template has ([`has_free`]).
+pub fn free_params_combined(template: &crate::modelfile::combined::CombinedFile, path: &Path) -> Result<Vec<FreeParam>> {
+    free_entries(template.fit.as_ref(), path, |p| {
+        if is_free_path(p) && has_free(template, p) {
+            Ok(())
+        } else if is_free_path(p) {
+            Err(format!("the template has no entry for `{p}`; add the block (its joint acting in both planes, the named contact, the belt) first"))
+        } else {
+            Err(format!(
+                "`{p}` is not a number a 2.5D fit frees; expected {}, controller.reference_weights.<segment index>, passive.<joint>.{{stiffness_nm_per_rad, cubic_nm_per_rad3, damping_nms_per_rad}}, contacts.<name>.{{stiffness_n_per_m, damping_ns_per_m}} or belt.{{{}}}",
+                FREE_PATHS.join(", "),
+                BELT_FREE_FIELDS.join(", ")
+            ))
+        }
+    })
+}
+
+/// The entries of a `fit.free` block (`fit`: the template's `fit`), each path accepted by
+/// `check` (else its message is the error) with finite bounds, lower < upper; the gains and the
+/// reaction time are refused (they are always fitted). Every bad entry is reported.
+fn free_entries(fit: Option<&Value>, path: &Path, mut check: impl FnMut(&str) -> std::result::Result<(), String>) -> Result<Vec<FreeParam>> {
+    let Some(fit) = fit else { return Ok(Vec::new()) };
     let Some(free) = fit.get("free") else { return Ok(Vec::new()) };
     let Some(obj) = free.as_object() else {
         return Err(Error::input(Diagnostic::new(path, "expected an object {\"<path>\": [lower, upper], ...}").field("fit.free")));
     };
-    let mut json = serde_json::to_value(template).map_err(|e| Error::Invalid(e.to_string()))?;
     let mut out = Vec::new();
     let mut errs = Vec::new();
     for (p, b) in obj {
@@ -52,11 +81,8 @@ pub fn free_params(template: &ModelFile, path: &Path) -> Result<Vec<FreeParam>> 
                     errs.push(Diagnostic::new(path, "the gains and the reaction time are always fitted; set their bounds in fit.bounds").field(field));
                     continue;
                 }
-                match lookup(&mut json, p) {
-                    Ok(v) if v.is_number() => out.push(FreeParam { path: p.clone(), bounds: [lo, hi] }),
-                    Ok(v) => {
-                        errs.push(Diagnostic::new(path, format!("`{p}` is {v}, not a number; expected the path of a number of the model file")).field(field))
-                    }
+                match check(p) {
+                    Ok(()) => out.push(FreeParam { path: p.clone(), bounds: [lo, hi] }),
                     Err(m) => errs.push(Diagnostic::new(path, m).field(field)),
                 }
             }
@@ -291,16 +317,37 @@ pub fn with_values(template_json: &Value, free: &[FreeParam], values: &[f64]) ->
 /// (`controller.reference_weights.K`).
 pub const FREE_PATHS: &[&str] = &["controller.neural_delay_s", "controller.activation.excitation_tau_s", "controller.activation.activation_tau_s"];
 
+/// The belt's numbers a combined fit may free (`belt.<field>`).
+pub const BELT_FREE_FIELDS: &[&str] = &["stiffness_n_per_m", "damping_ns_per_m", "slack_m"];
+
 /// Whether `path` is a number [`set_free`] sets: the controller's above,
 /// `controller.reference_weights.K`, `passive.<joint>.{stiffness_nm_per_rad,
-/// damping_nms_per_rad}` (an entry acting in both planes) and
-/// `contacts.<name>.{stiffness_n_per_m, damping_ns_per_m}`.
+/// damping_nms_per_rad, cubic_nm_per_rad3}` (an entry acting in both planes),
+/// `contacts.<name>.{stiffness_n_per_m, damping_ns_per_m}` and
+/// `belt.{stiffness_n_per_m, damping_ns_per_m, slack_m}`.
 pub fn is_free_path(path: &str) -> bool {
     FREE_PATHS.contains(&path) || path.strip_prefix("controller.reference_weights.").is_some_and(|k| k.parse::<usize>().is_ok()) || block_path(path).is_some()
 }
 
-/// `(block, entry name, field)` of a `passive.` or `contacts.` path.
+/// Whether the combined model `m` has the number `path` ([`is_free_path`]) names: its block
+/// entry (the joint acting in both planes, the named contact, the belt) or the reference weight
+/// of an existing segment; the controller's numbers always.
+pub fn has_free(m: &crate::modelfile::combined::CombinedFile, path: &str) -> bool {
+    if block_path(path).is_some() {
+        return block_number(&mut m.clone(), path).is_some();
+    }
+    match path.strip_prefix("controller.reference_weights.") {
+        Some(k) => k.parse::<usize>().is_ok_and(|k| k < m.segments.len()),
+        None => FREE_PATHS.contains(&path),
+    }
+}
+
+/// `(block, entry name, field)` of a `passive.`, `contacts.` or `belt.` path (the belt's entry
+/// name is empty).
 fn block_path(path: &str) -> Option<(&str, &str, &str)> {
+    if let Some(field) = path.strip_prefix("belt.") {
+        return BELT_FREE_FIELDS.contains(&field).then_some(("belt", "", field));
+    }
     let mut it = path.splitn(3, '.');
     let (b, name, field) = (it.next()?, it.next()?, it.next()?);
     let ok = match b {
@@ -324,6 +371,14 @@ fn block_number<'m>(m: &'m mut crate::modelfile::combined::CombinedFile, path: &
                 "stiffness_nm_per_rad" => &mut p.stiffness_nm_per_rad,
                 "damping_nms_per_rad" => &mut p.damping_nms_per_rad,
                 _ => &mut p.cubic_nm_per_rad3,
+            })
+        }
+        "belt" => {
+            let b = m.belt.as_mut()?;
+            Some(match field {
+                "stiffness_n_per_m" => &mut b.stiffness_n_per_m,
+                "damping_ns_per_m" => &mut b.damping_ns_per_m,
+                _ => &mut b.slack_m,
             })
         }
         _ => {

@@ -345,9 +345,39 @@ pub fn template_for(user: Option<&ModelFile>, plane: Plane) -> ModelFile {
     m
 }
 
-/// Settings read from a template's `fit` block: `{"bounds": {...}, "channel_weights": [...]}`.
+/// Settings read from a template's `fit` block: `{"bounds": {...}, "channel_weights": [...],
+/// "free": {...}}`.
 pub fn settings_from_template(t: &ModelFile, path: &Path, s: &mut FitSettings) -> Result<()> {
     let Some(fit) = &t.fit else { return Ok(()) };
+    let n = t.segments.len();
+    bounds_and_weights(
+        fit,
+        path,
+        n,
+        t.belt.is_some(),
+        &format!("expected {n} non-negative weights, one per segment (with a belt, optionally one more: the belt_force_kN channel's)"),
+        s,
+    )?;
+    s.free = free::free_params(t, path)?;
+    Ok(())
+}
+
+/// Settings read from a combined (2.5D) template's `fit` block, as [`settings_from_template`]:
+/// `channel_weights` one per angle channel (per segment its pitch, then its roll; with a belt
+/// optionally one more, the belt force's), `free` the numbers [`free::free_params_combined`]
+/// accepts.
+pub fn settings_from_combined_template(t: &crate::modelfile::combined::CombinedFile, path: &Path, s: &mut FitSettings) -> Result<()> {
+    let Some(fit) = &t.fit else { return Ok(()) };
+    let q = 2 * t.segments.len();
+    let msg = format!("expected {q} non-negative weights, one per angle channel (per segment its pitch, then its roll; with a belt, optionally one more: the belt_force_kN channel's)");
+    bounds_and_weights(fit, path, q, t.belt.is_some(), &msg, s)?;
+    s.free = free::free_params_combined(t, path)?;
+    Ok(())
+}
+
+/// `fit.bounds` and `fit.channel_weights` (`n` angle channels, one more allowed with a belt;
+/// `msg` says what is expected of them) into `s`.
+fn bounds_and_weights(fit: &serde_json::Value, path: &Path, n: usize, belt: bool, msg: &str, s: &mut FitSettings) -> Result<()> {
     if let Some(b) = fit.get("bounds") {
         let b: Bounds = serde_json::from_value(b.clone()).map_err(|e| {
             Error::input(
@@ -358,22 +388,14 @@ pub fn settings_from_template(t: &ModelFile, path: &Path, s: &mut FitSettings) -
         s.bounds = b;
     }
     if let Some(w) = fit.get("channel_weights") {
-        let w: Vec<f64> = serde_json::from_value(w.clone())
-            .map_err(|e| Error::input(Diagnostic::new(path, format!("{e}; expected one non-negative number per segment")).field("fit.channel_weights")))?;
-        let n = t.segments.len();
-        let ok_len = w.len() == n || (w.len() == n + 1 && t.belt.is_some());
+        let w: Vec<f64> =
+            serde_json::from_value(w.clone()).map_err(|e| Error::input(Diagnostic::new(path, format!("{e}; {msg}")).field("fit.channel_weights")))?;
+        let ok_len = w.len() == n || (w.len() == n + 1 && belt);
         if !ok_len || w.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
-            return Err(Error::input(
-                Diagnostic::new(
-                    path,
-                    format!("expected {n} non-negative weights, one per segment (with a belt, optionally one more: the belt_force_kN channel's)"),
-                )
-                .field("fit.channel_weights"),
-            ));
+            return Err(Error::input(Diagnostic::new(path, msg).field("fit.channel_weights")));
         }
         s.channel_weights = Some(w);
     }
-    s.free = free::free_params(t, path)?;
     Ok(())
 }
 
@@ -607,23 +629,29 @@ fn warm_starts<const N: usize>(problem: &TrialProblem<N>, job: &Job, probes: usi
     for m in &job.warm {
         let v = lay.pack_model_or(m, &job.template);
         let u: Vec<f64> = v.iter().enumerate().map(|(i, &x)| problem.space.unit(i, x).clamp(0.0, 1.0)).collect();
-        let fitted: Vec<String> = m
-            .fit
-            .as_ref()
-            .and_then(|f| f.get("parameters"))
-            .and_then(|p| p.as_array())
-            .map(|a| a.iter().filter_map(|x| x.get("name").and_then(|n| n.as_str()).map(String::from)).collect())
-            .unwrap_or_default();
-        let added: Vec<usize> = (0..lay.len()).filter(|&i| !fitted.iter().any(|n| n == &lay.names()[i])).collect();
-        out.push(u.clone());
-        if !added.is_empty() && !fitted.is_empty() {
-            for k in 1..=probes {
-                let mut p = u.clone();
-                for &i in &added {
-                    p[i] = k as f64 / (probes + 1) as f64;
-                }
-                out.push(p);
+        out.extend(with_probes(u, lay.names(), m.fit.as_ref(), probes));
+    }
+    out
+}
+
+/// A warm start `u` (unit cube, parameters `names`) and, when its fit (the warm model's `fit`
+/// block) fitted some of the parameters and not others, `probes` more with those others (a
+/// richer structure's) at `k / (probes + 1)` of their range.
+pub(crate) fn with_probes(u: Vec<f64>, names: &[String], fit: Option<&serde_json::Value>, probes: usize) -> Vec<Vec<f64>> {
+    let fitted: Vec<&str> = fit
+        .and_then(|f| f.get("parameters"))
+        .and_then(|p| p.as_array())
+        .map(|a| a.iter().filter_map(|x| x.get("name").and_then(|n| n.as_str())).collect())
+        .unwrap_or_default();
+    let added: Vec<usize> = (0..names.len()).filter(|&i| !fitted.contains(&names[i].as_str())).collect();
+    let mut out = vec![u.clone()];
+    if !added.is_empty() && !fitted.is_empty() {
+        for k in 1..=probes {
+            let mut p = u.clone();
+            for &i in &added {
+                p[i] = k as f64 / (probes + 1) as f64;
             }
+            out.push(p);
         }
     }
     out

@@ -217,12 +217,14 @@ fn segments(c: &Corridors) -> Vec<String> {
 
 fn structures_section(h: &mut String, c: &CombinedComparison) {
     let chans: Vec<String> = c.candidates.first().map(|x| x.rated_0_8.keys().cloned().collect()).unwrap_or_default();
+    let belt = c.candidates.iter().any(|k| k.belt_force_check.is_some());
     let _ = writeln!(
         h,
-        "<h2 id=\"structures\">Model structures</h2>\n<p class=\"note\">{}</p>\n<p>Chosen: <code>{}</code>.</p>\n<table>\n<tr><th>structure</th><th>k</th><th>BIC</th><th>&Delta;BIC</th><th>trials best</th><th>median cost</th>{}</tr>",
+        "<h2 id=\"structures\">Model structures</h2>\n<p class=\"note\">{}</p>\n<p>Chosen: <code>{}</code>.</p>\n<table>\n<tr><th>structure</th><th>k</th><th>BIC</th><th>&Delta;BIC</th><th>trials best</th><th>median cost</th>{}{}</tr>",
         esc(&c.criterion),
         esc(&c.chosen),
-        chans.iter().map(|n| format!("<th>{} ISO &ge; 0.8</th>", esc(n))).collect::<String>()
+        chans.iter().map(|n| format!("<th>{} ISO &ge; 0.8</th>", esc(n))).collect::<String>(),
+        if belt { "<th>belt force check: median RMSE (kN), ISO</th>" } else { "" }
     );
     for k in &c.candidates {
         let pass = k.name.ends_with(crate::compare::combined::PASS_SUFFIX);
@@ -245,6 +247,12 @@ fn structures_section(h: &mut String, c: &CombinedComparison) {
         for n in &chans {
             let (share, count) = k.rated_0_8.get(n).copied().unwrap_or((f64::NAN, 0));
             let _ = write!(h, "<td class=\"num\">{} % of {count}</td>", f(100.0 * share, 0));
+        }
+        if belt {
+            h.push_str(&match &k.belt_force_check {
+                Some(b) => format!("<td class=\"num\">{}, {} ({} trials)</td>", f(b.median_rmse_kn, 3), f(b.median_iso18571, 2), b.trials),
+                None => "<td></td>".into(),
+            });
         }
         h.push_str("</tr>\n");
     }
