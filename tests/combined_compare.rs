@@ -79,6 +79,13 @@ fn the_matched_combined_series_chooses_the_coupled_body() {
     assert_eq!(bics(&m), bics(&c));
 }
 
+/// The combined pulse of the synthetic series, g: 0.8 g braking with 0.9 g lateral toward
+/// `side` (+1 left, -1 right), both ramped up over 0.15 s from t = 0.
+fn combined_ramps(t: &[f64], side: f64) -> (Vec<f64>, Vec<f64>) {
+    let ramp = |x: f64| if x <= 0.0 { 0.0 } else { (x / 0.15).min(1.0) };
+    (t.iter().map(|&x| -0.8 * ramp(x)).collect(), t.iter().map(|&x| side * 0.9 * ramp(x)).collect())
+}
+
 /// A combined series whose body is two planar models run apart (no coupling at all), the
 /// sagittal one with a passive joint at `joints[0]`, the lateral one at `joints[1]` (`torso`: L4/L5,
 /// `head`: C7/T1), written in data-format.md's layout: per trial the sagittal model on
@@ -95,9 +102,7 @@ fn planes_apart_series(dir: &std::path::Path, n: usize, joints: [&str; 2]) {
     for k in 0..n {
         let f = 0.8 + 0.45 * k as f64 / (n - 1) as f64;
         let side = if k % 3 == 1 { -1.0 } else { 1.0 };
-        let ramp = |x: f64| if x <= 0.0 { 0.0 } else { (x / 0.15).min(1.0) };
-        let ax_g: Vec<f64> = t.iter().map(|&x| -0.8 * ramp(x)).collect();
-        let ay_g: Vec<f64> = t.iter().map(|&x| side * 0.9 * ramp(x)).collect();
+        let (ax_g, ay_g) = combined_ramps(&t, side);
         let mut cols: Vec<Vec<f64>> = Vec::new();
         for (p, (plane, a_h)) in
             [(Plane::Sagittal, ax_g.iter().map(|a| a * 9.80665).collect::<Vec<_>>()), (Plane::Lateral, ay_g.iter().map(|a| -a * 9.80665).collect())]
@@ -238,9 +243,7 @@ fn belted_series(dir: &std::path::Path, n: usize) {
     for k in 0..n {
         let f = 0.8 + 0.45 * k as f64 / (n - 1) as f64;
         let side = if k % 2 == 1 { -1.0 } else { 1.0 };
-        let ramp = |x: f64| if x <= 0.0 { 0.0 } else { (x / 0.15).min(1.0) };
-        let ax_g: Vec<f64> = t.iter().map(|&x| -0.8 * ramp(x)).collect();
-        let ay_g: Vec<f64> = t.iter().map(|&x| side * 0.9 * ramp(x)).collect();
+        let (ax_g, ay_g) = combined_ramps(&t, side);
         let mut m = CombinedFile::default_model();
         let g = |kp_l: f64, kd_l: f64, kp_h: f64, kd_h: f64| Gains { kp_low: kp_l * f, kd_low: kd_l * f, kp_high: kp_h * f, kd_high: kd_h * f };
         m.controller.gains.sagittal = vec![g(25.0, 7.0, 70.0, 14.0), g(35.0, 6.0, 90.0, 15.0)];

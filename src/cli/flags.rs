@@ -113,9 +113,9 @@ impl CombinedSource {
                         .parameters
                         .iter()
                         .filter_map(|p| {
-                            crate::compare::combined::MECHANISMS
+                            crate::compare::combined::Mech25::ALL
                                 .iter()
-                                .flat_map(|(_, fr)| fr.iter())
+                                .flat_map(|m| m.freed().iter())
                                 .find(|(path, _)| *path == p.name)
                                 .map(|(path, b)| crate::fit::free::FreeParam { path: (*path).into(), bounds: *b })
                         })

@@ -236,35 +236,18 @@ fn planar_info(fits: &[crate::fit::TrialFit], rated: Vec<Ratings>) -> BTreeMap<S
     per
 }
 
-/// The planar form in `plane` of the 2.5D mechanism `name` ([`MECHANISMS`]): none where it
-/// does not act in that plane (the backrest laterally, the bolsters sagittally).
-pub fn planar_mechanism(name: &str, plane: Plane) -> Option<Mechanism> {
-    match (name, plane) {
-        ("lag", _) => Some(Mechanism::Lag),
-        ("lag2", _) => Some(Mechanism::Lag2),
-        ("delay", _) => Some(Mechanism::Delay),
-        ("head-weight", _) => Some(Mechanism::HeadWeight),
-        ("lumbar", _) => Some(Mechanism::Lumbar),
-        ("neck", _) => Some(Mechanism::Neck),
-        ("backrest", Plane::Sagittal) => Some(Mechanism::Backrest),
-        ("supports", Plane::Lateral) => Some(Mechanism::Supports),
-        ("belt-left" | "belt-right", Plane::Sagittal) => Some(Mechanism::Belt),
-        _ => None,
-    }
-}
-
-/// The planes-apart structure with the mechanisms `set` ([`MECHANISMS`] indices) in their planar
-/// form in each plane ([`planar_mechanism`]; the planar selection's templates, bounds and no-effect
+/// The planes-apart structure with the mechanisms `set` in their planar
+/// form in each plane ([`Mech25::planar`]; the planar selection's templates, bounds and no-effect
 /// starts), warm-started from the planes-apart fits: the same mechanisms as the selected 2.5D
 /// structure, so that the final choice compares two bodies with the same blocks (one coupled, one
 /// apart) rather than a 2.5D body with blocks against a bare planar one. Fits in
 /// `base.out_dir/<name>/` (`<id>.<plane>.json`, one `summary.csv` of both planes).
-fn fit_planes_apart_with(ds: &Dataset, base: &RunOptions, set: &[usize], name: &str, obs: &dyn Observer) -> Result<BTreeMap<String, TrialInfo>> {
+fn fit_planes_apart_with(ds: &Dataset, base: &RunOptions, set: &[Mech25], name: &str, obs: &dyn Observer) -> Result<BTreeMap<String, TrialInfo>> {
     let dir = base.out_dir.join(name);
     let mut fits = Vec::new();
     let mut rated = Vec::new();
     for plane in [Plane::Sagittal, Plane::Lateral] {
-        let mech: Vec<Mechanism> = set.iter().filter_map(|&i| planar_mechanism(MECHANISMS[i].0, plane)).collect();
+        let mech: Vec<Mechanism> = set.iter().filter_map(|m| m.planar(plane)).collect();
         let template = crate::compare::mechanisms::template(&mech, plane);
         let tfile = base.out_dir.join("templates").join(format!("{name}.{}.json", plane.as_str()));
         crate::io::write_json_atomic(&tfile, &template)?;
@@ -451,60 +434,151 @@ fn bics(set: &[&Fitted]) -> Result<Vec<BTreeMap<String, f64>>> {
     Ok(out)
 }
 
-/// The 2.5D mechanisms of the forward selection, with the planar selection's search bounds:
-/// name and freed numbers with their bounds. The passive joints act in both planes; the
-/// backrest and the two bolsters are the walls of `occufit model --example --plane combined`,
-/// the belts its shoulder belt over either shoulder (offered only with a shoulder belt,
-/// [`offered`]).
 /// A freed number's path and search bounds.
 pub type Freed = (&'static str, [f64; 2]);
 
-/// See the item's documentation above.
-pub const MECHANISMS: [(&str, &[Freed]); 10] = [
-    ("lag", &[("controller.activation.activation_tau_s", [0.0, 0.2])]),
-    ("lag2", &[("controller.activation.excitation_tau_s", [0.0, 0.1])]),
-    ("delay", &[("controller.neural_delay_s", [0.0, 0.06])]),
-    ("head-weight", &[("controller.reference_weights.1", [0.0, 1.0])]),
-    ("lumbar", &[("passive.torso.stiffness_nm_per_rad", [0.0, 400.0]), ("passive.torso.damping_nms_per_rad", [0.0, 40.0])]),
-    ("neck", &[("passive.head.stiffness_nm_per_rad", [0.0, 100.0]), ("passive.head.damping_nms_per_rad", [0.0, 10.0])]),
-    ("backrest", &[("contacts.backrest.stiffness_n_per_m", [0.0, 500000.0]), ("contacts.backrest.damping_ns_per_m", [0.0, 3000.0])]),
-    (
-        "supports",
-        &[
-            ("contacts.bolster_left.stiffness_n_per_m", [0.0, 500000.0]),
-            ("contacts.bolster_right.stiffness_n_per_m", [0.0, 500000.0]),
-            ("contacts.bolster_left.damping_ns_per_m", [0.0, 3000.0]),
-            ("contacts.bolster_right.damping_ns_per_m", [0.0, 3000.0]),
-        ],
-    ),
-    ("belt-left", &[("belt.stiffness_n_per_m", [0.0, 100000.0]), ("belt.slack_m", [0.0, 0.06])]),
-    ("belt-right", &[("belt.stiffness_n_per_m", [0.0, 100000.0]), ("belt.slack_m", [0.0, 0.06])]),
-];
+/// The shoulder belt's freed numbers (either shoulder): its stiffness and its slack.
+const BELT_FREED: &[Freed] = &[("belt.stiffness_n_per_m", [0.0, 100000.0]), ("belt.slack_m", [0.0, 0.06])];
 
-/// Whether the selection offers mechanism `m` (a [`MECHANISMS`] index) after `current`: the
-/// second lag after the first, the head's reference weight on a chain of two or more segments,
-/// a shoulder belt (over either shoulder, one of them) only where the series has one.
-fn offered(m: usize, current: &[usize], n_seg: usize, shoulder_belt: bool) -> bool {
-    let name = MECHANISMS[m].0;
-    let is_belt = |i: usize| MECHANISMS[i].0.starts_with("belt");
+/// A 2.5D mechanism of the forward selection. The passive joints act in both planes; the
+/// backrest and the two bolsters are the walls of `occufit model --example --plane combined`,
+/// the belts its shoulder belt over either shoulder (offered only with a shoulder belt,
+/// [`offered`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Mech25 {
+    /// One activation lag.
+    Lag,
+    /// The second lag (after the first).
+    Lag2,
+    /// A neural delay.
+    Delay,
+    /// The head's reference weight.
+    HeadWeight,
+    /// A lumbar passive joint.
+    Lumbar,
+    /// A neck passive joint.
+    Neck,
+    /// The backrest.
+    Backrest,
+    /// The two side bolsters.
+    Supports,
+    /// The shoulder belt over the left shoulder.
+    BeltLeft,
+    /// The shoulder belt over the right shoulder.
+    BeltRight,
+}
+
+impl Mech25 {
+    /// Every mechanism, in the order of the selection's names.
+    pub const ALL: [Mech25; 10] = [
+        Mech25::Lag,
+        Mech25::Lag2,
+        Mech25::Delay,
+        Mech25::HeadWeight,
+        Mech25::Lumbar,
+        Mech25::Neck,
+        Mech25::Backrest,
+        Mech25::Supports,
+        Mech25::BeltLeft,
+        Mech25::BeltRight,
+    ];
+
+    /// Its name in a structure's name (`coupled+lag+belt-left`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Mech25::Lag => "lag",
+            Mech25::Lag2 => "lag2",
+            Mech25::Delay => "delay",
+            Mech25::HeadWeight => "head-weight",
+            Mech25::Lumbar => "lumbar",
+            Mech25::Neck => "neck",
+            Mech25::Backrest => "backrest",
+            Mech25::Supports => "supports",
+            Mech25::BeltLeft => "belt-left",
+            Mech25::BeltRight => "belt-right",
+        }
+    }
+
+    /// The mechanism of a name, if any.
+    pub fn from_name(name: &str) -> Option<Mech25> {
+        Mech25::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// Whether it is a shoulder belt.
+    pub fn is_belt(self) -> bool {
+        matches!(self, Mech25::BeltLeft | Mech25::BeltRight)
+    }
+
+    /// The numbers it frees, with the planar selection's search bounds.
+    pub fn freed(self) -> &'static [Freed] {
+        match self {
+            Mech25::Lag => &[("controller.activation.activation_tau_s", [0.0, 0.2])],
+            Mech25::Lag2 => &[("controller.activation.excitation_tau_s", [0.0, 0.1])],
+            Mech25::Delay => &[("controller.neural_delay_s", [0.0, 0.06])],
+            Mech25::HeadWeight => &[("controller.reference_weights.1", [0.0, 1.0])],
+            Mech25::Lumbar => &[("passive.torso.stiffness_nm_per_rad", [0.0, 400.0]), ("passive.torso.damping_nms_per_rad", [0.0, 40.0])],
+            Mech25::Neck => &[("passive.head.stiffness_nm_per_rad", [0.0, 100.0]), ("passive.head.damping_nms_per_rad", [0.0, 10.0])],
+            Mech25::Backrest => &[("contacts.backrest.stiffness_n_per_m", [0.0, 500000.0]), ("contacts.backrest.damping_ns_per_m", [0.0, 3000.0])],
+            Mech25::Supports => &[
+                ("contacts.bolster_left.stiffness_n_per_m", [0.0, 500000.0]),
+                ("contacts.bolster_right.stiffness_n_per_m", [0.0, 500000.0]),
+                ("contacts.bolster_left.damping_ns_per_m", [0.0, 3000.0]),
+                ("contacts.bolster_right.damping_ns_per_m", [0.0, 3000.0]),
+            ],
+            Mech25::BeltLeft | Mech25::BeltRight => BELT_FREED,
+        }
+    }
+
+    /// Its planar form in `plane`: none where it does not act in that plane (the backrest
+    /// laterally, the bolsters sagittally; a belt is the planar sagittal belt).
+    pub fn planar(self, plane: Plane) -> Option<Mechanism> {
+        match (self, plane) {
+            (Mech25::Lag, _) => Some(Mechanism::Lag),
+            (Mech25::Lag2, _) => Some(Mechanism::Lag2),
+            (Mech25::Delay, _) => Some(Mechanism::Delay),
+            (Mech25::HeadWeight, _) => Some(Mechanism::HeadWeight),
+            (Mech25::Lumbar, _) => Some(Mechanism::Lumbar),
+            (Mech25::Neck, _) => Some(Mechanism::Neck),
+            (Mech25::Backrest, Plane::Sagittal) => Some(Mechanism::Backrest),
+            (Mech25::Supports, Plane::Lateral) => Some(Mechanism::Supports),
+            (Mech25::BeltLeft | Mech25::BeltRight, Plane::Sagittal) => Some(Mechanism::Belt),
+            _ => None,
+        }
+    }
+}
+
+/// The free numbers of the mechanisms `set`, with their bounds.
+pub fn free_of(set: &[Mech25]) -> Vec<FreeParam> {
+    set.iter().flat_map(|m| m.freed().iter().map(|(p, b)| FreeParam { path: (*p).into(), bounds: *b })).collect()
+}
+
+/// A structure's name: the kernel's, then its mechanisms', joined by `+`.
+fn structure_name(kernel: &str, set: &[Mech25]) -> String {
+    std::iter::once(kernel).chain(set.iter().map(|m| m.name())).collect::<Vec<_>>().join("+")
+}
+
+/// Whether the selection offers mechanism `m` after `current`: the second lag after the first,
+/// the head's reference weight on a chain of two or more segments, a shoulder belt (over either
+/// shoulder, one of them) only where the series has one.
+fn offered(m: Mech25, current: &[Mech25], n_seg: usize, shoulder_belt: bool) -> bool {
     !current.contains(&m)
-        && (name != "lag2" || current.iter().any(|&i| MECHANISMS[i].0 == "lag"))
-        && (name != "head-weight" || n_seg >= 2)
-        && (!is_belt(m) || (shoulder_belt && !current.iter().any(|&i| is_belt(i))))
+        && (m != Mech25::Lag2 || current.contains(&Mech25::Lag))
+        && (m != Mech25::HeadWeight || n_seg >= 2)
+        && (!m.is_belt() || (shoulder_belt && !current.iter().any(|c| c.is_belt())))
 }
 
 /// The kernel `name` (`planar` or `coupled`) with the blocks of the mechanisms `set` at their
 /// no-effect values (zero stiffness and damping: inert, so a parent's fit is exactly a child's).
-fn template_with(name: &str, set: &[usize]) -> CombinedFile {
+fn template_with(name: &str, set: &[Mech25]) -> CombinedFile {
     let mut t = CombinedFile::default_model();
     if name == "planar" {
         t.controller.internal_model = InternalModel::Planar;
     }
     let ex = CombinedFile::example_model();
-    for &i in set {
-        match MECHANISMS[i].0 {
-            "lumbar" | "neck" => {
-                let joint = if MECHANISMS[i].0 == "lumbar" { "torso" } else { "head" };
+    for &m in set {
+        match m {
+            Mech25::Lumbar | Mech25::Neck => {
+                let joint = if m == Mech25::Lumbar { "torso" } else { "head" };
                 let mut p = ex
                     .passive
                     .as_ref()
@@ -516,14 +590,14 @@ fn template_with(name: &str, set: &[usize]) -> CombinedFile {
                 (p.stiffness_nm_per_rad, p.cubic_nm_per_rad3, p.damping_nms_per_rad) = (0.0, 0.0, 0.0);
                 t.passive.get_or_insert_with(Vec::new).push(p);
             }
-            side @ ("belt-left" | "belt-right") => {
+            Mech25::BeltLeft | Mech25::BeltRight => {
                 // The example's shoulder belt (its D-ring 0.20 m behind, 0.15 m to the side of
                 // and 0.55 m above L4/L5, the belt point 0.38 m up the torso, 0.10 m in front of
                 // and 0.08 m to the side of its axis) over the named shoulder (y to the left),
                 // inert: no stiffness, damping or retraction; its slack (0 to 60 mm) is fitted
                 // with the stiffness (a belt's slack differs from car to car and occupant to
                 // occupant: series B's is 40 mm), starting at 10 mm.
-                let y = if side == "belt-left" { 1.0 } else { -1.0 };
+                let y = if m == Mech25::BeltLeft { 1.0 } else { -1.0 };
                 let mut b = ex.belt.clone().expect("example belt");
                 b.offset_y_m = Some(0.08 * y);
                 b.anchor_m = vec![-0.20, 0.15 * y, 0.55];
@@ -531,10 +605,10 @@ fn template_with(name: &str, set: &[usize]) -> CombinedFile {
                 b.retraction_m.clear();
                 t.belt = Some(b);
             }
-            "backrest" | "supports" => {
+            Mech25::Backrest | Mech25::Supports => {
                 for c in ex.contacts.as_ref().expect("example") {
                     let name = c.name.as_deref().unwrap_or("");
-                    let wanted = if MECHANISMS[i].0 == "backrest" { name == "backrest" } else { name.starts_with("bolster") };
+                    let wanted = if m == Mech25::Backrest { name == "backrest" } else { name.starts_with("bolster") };
                     if wanted {
                         let mut c = c.clone();
                         (c.stiffness_n_per_m, c.damping_ns_per_m) = (0.0, 0.0);
@@ -594,7 +668,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
         // the base round: the bare kernels lack what the planar selection would add to it.
         let k_i = if totals[1] < totals[2] { 1 } else { 2 };
         let kname = fitted[k_i].name.clone();
-        let mut current: Vec<usize> = Vec::new();
+        let mut current: Vec<Mech25> = Vec::new();
         let mut parent = k_i;
         let n = ids.len() as f64;
         let need = ((ids.len() as f64 / 4.0).ceil() as usize).max(3).min(ids.len());
@@ -604,7 +678,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
             // Every mechanism not yet in is tried at every step (no planar-style dropping of one
             // that failed twice: on series B the bolsters raised the BIC at steps 2 and 3 and
             // were taken at step 7).
-            let options: Vec<usize> = (0..MECHANISMS.len()).filter(|&m| offered(m, &current, n_seg, shoulder_belt)).collect();
+            let options: Vec<Mech25> = Mech25::ALL.into_iter().filter(|&m| offered(m, &current, n_seg, shoulder_belt)).collect();
             if options.is_empty() {
                 break;
             }
@@ -613,9 +687,9 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
                 let mut set = current.clone();
                 set.push(m);
                 set.sort();
-                let name = std::iter::once(kname.clone()).chain(set.iter().map(|&i| MECHANISMS[i].0.to_string())).collect::<Vec<_>>().join("+");
+                let name = structure_name(&kname, &set);
                 let mut opts = step_for(&name);
-                opts.settings.free = set.iter().flat_map(|&i| MECHANISMS[i].1.iter().map(|(p, b)| FreeParam { path: (*p).into(), bounds: *b })).collect();
+                opts.settings.free = free_of(&set);
                 opts.settings.warm_from = Some(base.out_dir.join(&fitted[parent].name));
                 // Screening effort (as the planar selection's): a lighter swarm, the parent's
                 // fit as a warm start, probe starts of the added numbers.
@@ -630,7 +704,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
             let step_bics = bics(&std::iter::once(&fitted[parent]).chain(children.iter().map(|c| &c.0)).collect::<Vec<_>>())?;
             let parent_bics = &step_bics[0];
             let parent_total: f64 = parent_bics.values().sum();
-            let results: Vec<(Fitted, f64, usize, Vec<usize>)> = children
+            let results: Vec<(Fitted, f64, usize, Vec<Mech25>)> = children
                 .into_iter()
                 .zip(&step_bics[1..])
                 .map(|((f, set), b)| {
@@ -663,7 +737,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
         let with_i = if current.is_empty() {
             None
         } else {
-            let name = std::iter::once(CANDIDATES[0].to_string()).chain(current.iter().map(|&i| MECHANISMS[i].0.to_string())).collect::<Vec<_>>().join("+");
+            let name = structure_name(CANDIDATES[0], &current);
             let per = fit_planes_apart_with(ds, &step_base, &current, &name, obs)?;
             fitted.push(Fitted { name, per });
             Some(fitted.len() - 1)
@@ -704,7 +778,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
             let name = fitted[chosen].name.clone();
             let from = base.out_dir.join(&name);
             let mut opts = step_for(super::CHOSEN_DIR);
-            opts.settings.free = current.iter().flat_map(|&i| MECHANISMS[i].1.iter().map(|(p, b)| FreeParam { path: (*p).into(), bounds: *b })).collect();
+            opts.settings.free = free_of(&current);
             opts.settings.population = Some(population_of(&from, &ids)?);
             opts.settings.warm_from = Some(from);
             let per = fit_25d(ds, &opts, &template_with(&kname, &current), &format!("{name} (population pass)"), obs)?;

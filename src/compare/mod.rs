@@ -400,17 +400,15 @@ pub fn chosen_combined(dir: &Path) -> Result<Option<ChosenCombined>> {
         .split('+')
         .skip(1)
         .map(|m| {
-            combined::MECHANISMS.iter().find(|(n, _)| *n == m).map(|(_, f)| f).ok_or_else(|| {
+            combined::Mech25::from_name(m).ok_or_else(|| {
                 Error::input(
                     crate::error::Diagnostic::new(&file, format!("the chosen structure `{}` names an unknown mechanism `{m}`", comparison.chosen))
                         .field("chosen"),
                 )
             })
         })
-        .collect::<Result<Vec<_>>>()?
-        .into_iter()
-        .flat_map(|f| f.iter().map(|(p, b)| crate::fit::free::FreeParam { path: (*p).into(), bounds: *b }))
-        .collect();
+        .collect::<Result<Vec<_>>>()?;
+    let free = combined::free_of(&free);
     let fits_dir = base.join(comparison.chosen_fits_dir.as_deref().unwrap_or(&comparison.chosen));
     Ok(Some(ChosenCombined { name: comparison.chosen.clone(), fits_dir, free, comparison }))
 }

@@ -32,7 +32,8 @@ impl FreeParam {
 }
 
 /// The `fit.free` block of `template` (read from the file at `path`, named in errors), in the
-/// block's order. Every path must name a number of the template and every bound pair be finite
+/// order of the paths sorted (a JSON object's keys carry no order, so the file's order is not
+/// kept: the same block gives the same parameter order however it is written). Every path must name a number of the template and every bound pair be finite
 /// with lower < upper.
 pub fn free_params(template: &ModelFile, path: &Path) -> Result<Vec<FreeParam>> {
     let mut json = serde_json::to_value(template).map_err(|e| Error::Invalid(e.to_string()))?;

@@ -5,7 +5,7 @@
 //! Order (the order of every fit file's `parameters` and of `summary.csv`): per segment, base
 //! first, `<segment>.kp_low`, `<segment>.kd_low`, `<segment>.kp_high`, `<segment>.kd_high`;
 //! then `reaction_time_s`; then the template's free parameters (`fit.free`, by path) in the
-//! block's order.
+//! order of their paths sorted.
 
 use super::free::FreeParam;
 use crate::modelfile::{Gains, ModelFile};
