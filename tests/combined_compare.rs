@@ -79,6 +79,16 @@ fn the_matched_combined_series_chooses_the_coupled_body() {
     assert_eq!(bics(&m), bics(&c));
 }
 
+/// The synthetic series' sample times: -0.5 s to 2.5 s at 100 Hz.
+fn series_times() -> Vec<f64> {
+    (0..=300).map(|i| -0.5 + i as f64 * 0.01).collect()
+}
+
+/// Trial `k` of `n`'s factor on every gain: 0.8 (the slackest) to 1.25 (the tensest).
+fn gain_factor(k: usize, n: usize) -> f64 {
+    0.8 + 0.45 * k as f64 / (n - 1) as f64
+}
+
 /// The combined pulse of the synthetic series, g: 0.8 g braking with 0.9 g lateral toward
 /// `side` (+1 left, -1 right), both ramped up over 0.15 s from t = 0.
 fn combined_ramps(t: &[f64], side: f64) -> (Vec<f64>, Vec<f64>) {
@@ -96,12 +106,11 @@ fn combined_ramps(t: &[f64], side: f64) -> (Vec<f64>, Vec<f64>) {
 fn planes_apart_series(dir: &std::path::Path, n: usize, joints: [&str; 2]) {
     use occufit::modelfile::{blocks::PassiveJoint, Gains, ModelFile, SegmentRef};
     use occufit::signal::{Plane, Pulse};
-    let t: Vec<f64> = (0..=300).map(|i| -0.5 + i as f64 * 0.01).collect();
+    let t = series_times();
     let mut noise = gaussian(0x2545_f491_4f6c_dd1d);
     let mut csvs = Vec::new();
     for k in 0..n {
-        let f = 0.8 + 0.45 * k as f64 / (n - 1) as f64;
-        let side = if k % 3 == 1 { -1.0 } else { 1.0 };
+        let (f, side) = (gain_factor(k, n), if k % 3 == 1 { -1.0 } else { 1.0 });
         let (ax_g, ay_g) = combined_ramps(&t, side);
         let mut cols: Vec<Vec<f64>> = Vec::new();
         for (p, (plane, a_h)) in
@@ -237,12 +246,11 @@ fn a_body_apart_with_other_joints_per_plane_is_chosen_by_its_own_selection() {
 fn belted_series(dir: &std::path::Path, n: usize) {
     use occufit::modelfile::combined::{Belt25, CombinedFile, ReactionTime};
     use occufit::modelfile::{Gains, SegmentRef};
-    let t: Vec<f64> = (0..=300).map(|i| -0.5 + i as f64 * 0.01).collect();
+    let t = series_times();
     let mut noise = gaussian(0x9e37_79b9_7f4a_7c15);
     let mut csvs = Vec::new();
     for k in 0..n {
-        let f = 0.8 + 0.45 * k as f64 / (n - 1) as f64;
-        let side = if k % 2 == 1 { -1.0 } else { 1.0 };
+        let (f, side) = (gain_factor(k, n), if k % 2 == 1 { -1.0 } else { 1.0 });
         let (ax_g, ay_g) = combined_ramps(&t, side);
         let mut m = CombinedFile::default_model();
         let g = |kp_l: f64, kd_l: f64, kp_h: f64, kd_h: f64| Gains { kp_low: kp_l * f, kd_low: kd_l * f, kp_high: kp_h * f, kd_high: kd_h * f };
