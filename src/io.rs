@@ -17,7 +17,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     };
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    // Unique per write, not only per process: two threads writing the same path (a fit's
+    // summary from two concurrent runs) must not share a temporary file.
+    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let k = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = dir.join(format!(".{name}.{}.{k}.tmp", std::process::id()));
     let res = (|| -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -41,4 +45,28 @@ pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> Result<
     let mut s = serde_json::to_string_pretty(value).map_err(|e| Error::Invalid(format!("cannot serialise {}: {e}", path.display())))?;
     s.push('\n');
     write_atomic(path, s.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Threads of one process writing the same file at once: every write succeeds, the file
+    /// ends as one of them whole, and no temporary file is left.
+    #[test]
+    fn concurrent_writes_of_one_path_each_land_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("summary.csv");
+        let contents: Vec<Vec<u8>> = (0..16u8).map(|k| vec![b'a' + k; 64 * 1024]).collect();
+        std::thread::scope(|s| {
+            let handles: Vec<_> = contents.iter().map(|c| s.spawn(|| write_atomic(&path, c))).collect();
+            for h in handles {
+                h.join().unwrap().unwrap();
+            }
+        });
+        let got = std::fs::read(&path).unwrap();
+        assert!(contents.contains(&got), "the file is not one write whole ({} bytes)", got.len());
+        let names: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        assert_eq!(names, vec!["summary.csv".to_string()]);
+    }
 }

@@ -1,7 +1,7 @@
 //! occufit: identify how vehicle occupants hold themselves up during braking and lane changes.
 //!
 //! Modules import one way, in the order the data flows (docs/architecture.md):
-//! [`error`], [`io`], [`observe`] at the bottom; [`signal`] (plane, pulse, onset); [`data`],
+//! [`error`], [`io`], [`observe`], [`workers`] at the bottom; [`signal`] (plane, pulse, onset); [`data`],
 //! [`modelfile`] and [`rating`] above it; the plant ([`model`]) and the controller ([`control`])
 //! apart, meeting in [`sim`]; then [`fit`], [`population`], [`report`]; the CLI ([`cli`]) thin
 //! on top, and beside it the Python module (`python`, cargo feature `python`).
@@ -29,5 +29,6 @@ pub mod report;
 pub mod serve;
 pub mod signal;
 pub mod sim;
+pub mod workers;
 
 pub use error::{Diagnostic, Error, Result};

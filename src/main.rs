@@ -42,6 +42,7 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
+    occufit::workers::init_global();
     let res = match cli.command {
         Command::Model(a) => cli::model::run(a),
         Command::Simulate(a) => cli::simulate::run(a),

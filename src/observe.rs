@@ -9,7 +9,8 @@ use std::sync::Mutex;
 /// Receives progress and warnings from library code. Every method has a do-nothing default, so
 /// an observer implements only what it shows. Calls may come from several threads at once.
 pub trait Observer: Sync {
-    /// A stage of `total` items begins (`stage` names it, e.g. "fitting").
+    /// A stage of `total` items begins (`stage` names it, e.g. "fitting"; a `total` of 0: not
+    /// known ahead).
     fn start(&self, stage: &str, total: u64) {
         let _ = (stage, total);
     }
@@ -52,6 +53,32 @@ impl Observer for Prefixed<'_> {
     }
     fn warning(&self, message: &str) {
         self.inner.warning(message);
+    }
+    fn cancelled(&self) -> bool {
+        self.inner.cancelled()
+    }
+}
+
+/// One of several fits that run at once under one stage of their caller's (a comparison's step
+/// fits its candidate structures concurrently): each item and warning reaches the inner observer
+/// with `prefix` before its message (`"lag+neck: V03 (combined): cost ..."`); the fits' own
+/// stages do not start or end anything (the caller started one stage for all of them).
+pub struct Grouped<'a> {
+    /// The observer told.
+    pub inner: &'a dyn Observer,
+    /// What stands before each message (the fit's name).
+    pub prefix: String,
+}
+
+impl Observer for Grouped<'_> {
+    fn item_done(&self, message: &str) {
+        self.inner.item_done(&format!("{}: {message}", self.prefix));
+    }
+    fn warning(&self, message: &str) {
+        self.inner.warning(&format!("{}: {message}", self.prefix));
+    }
+    fn cancelled(&self) -> bool {
+        self.inner.cancelled()
     }
 }
 
@@ -102,5 +129,57 @@ impl Observer for Collect {
     }
     fn warning(&self, message: &str) {
         self.push(Event::Warning(message.into()));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    /// Collects, and asks the work to stop once `stop` is set.
+    #[derive(Default)]
+    struct Stoppable {
+        seen: Collect,
+        stop: AtomicBool,
+    }
+
+    impl Observer for Stoppable {
+        fn start(&self, stage: &str, total: u64) {
+            self.seen.start(stage, total);
+        }
+        fn item_done(&self, message: &str) {
+            self.seen.item_done(message);
+        }
+        fn finish(&self) {
+            self.seen.finish();
+        }
+        fn warning(&self, message: &str) {
+            self.seen.warning(message);
+        }
+        fn cancelled(&self) -> bool {
+            self.stop.load(Ordering::Relaxed)
+        }
+    }
+
+    #[test]
+    fn wrappers_pass_a_cancellation_on_and_grouped_fits_share_their_callers_stage() {
+        let outer = Stoppable::default();
+        let p = Prefixed { inner: &outer, prefix: "step 1".into() };
+        let g = Grouped { inner: &p, prefix: "lag".into() };
+        assert!(!p.cancelled() && !g.cancelled());
+        // A fit under the group: its stage is swallowed, its items named after it.
+        g.start("fitting", 22);
+        g.item_done("V01: cost 0.1");
+        g.warning("V02: at a bound");
+        g.finish();
+        p.start("fitting", 3);
+        assert_eq!(
+            outer.seen.events(),
+            vec![Event::ItemDone("lag: V01: cost 0.1".into()), Event::Warning("lag: V02: at a bound".into()), Event::Start("step 1: fitting".into(), 3),]
+        );
+        outer.stop.store(true, Ordering::Relaxed);
+        assert!(p.cancelled(), "Prefixed must ask its inner observer");
+        assert!(g.cancelled(), "Grouped must ask its inner observer");
     }
 }

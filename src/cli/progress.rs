@@ -27,11 +27,9 @@ impl Observer for Stderr {
             return;
         }
         let bar = ProgressBar::new(total);
-        bar.set_style(
-            ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed_precise} {msg}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
+        // A total of 0: not known ahead (a count without a bar).
+        let template = if total == 0 { "{prefix} {pos} done {elapsed_precise} {msg}" } else { "{prefix} [{bar:30}] {pos}/{len} {elapsed_precise} {msg}" };
+        bar.set_style(ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()).progress_chars("=> "));
         bar.set_prefix(stage.to_string());
         if let Ok(mut b) = self.bar.lock() {
             *b = Some(bar);

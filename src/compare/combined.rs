@@ -244,22 +244,43 @@ fn planar_info(fits: &[crate::fit::TrialFit], rated: Vec<Ratings>) -> BTreeMap<S
 /// `base.out_dir/<name>/` (`<id>.<plane>.json`, one `summary.csv` of both planes).
 fn fit_planes_apart_with(ds: &Dataset, base: &RunOptions, set: &[Mech25], name: &str, obs: &dyn Observer) -> Result<BTreeMap<String, TrialInfo>> {
     let dir = base.out_dir.join(name);
+    let planes = [Plane::Sagittal, Plane::Lateral];
+    // Both planes at once (each plane's fits are those of one run after the other).
+    let per_plane = super::concurrently(
+        &planes,
+        base.threads,
+        &format!("{name}: fitting both planes"),
+        (planes.len() * ds.trials.len()) as u64,
+        obs,
+        |plane| format!("{name} ({})", plane.as_str()),
+        |&plane, o| {
+            let mech: Vec<Mechanism> = set.iter().filter_map(|m| m.planar(plane)).collect();
+            let template = crate::compare::mechanisms::template(&mech, plane);
+            let tfile = base.out_dir.join("templates").join(format!("{name}.{}.json", plane.as_str()));
+            crate::io::write_json_atomic(&tfile, &template)?;
+            let mut settings = base.settings.clone();
+            settings.free = Vec::new();
+            crate::fit::settings_from_template(&template, &tfile, &mut settings)?;
+            settings.warm_from = Some(base.out_dir.join(CANDIDATES[0]));
+            let opts = RunOptions {
+                out_dir: dir.clone(),
+                template: Some(template),
+                template_path: Some(tfile),
+                settings,
+                planes: Some(vec![plane]),
+                threads: None,
+                ..base.clone()
+            };
+            let f = fit_dataset(ds, &opts, o)?;
+            let r = rate_planar(ds, &opts, &f)?;
+            Ok((f, r))
+        },
+    )?;
     let mut fits = Vec::new();
     let mut rated = Vec::new();
-    for plane in [Plane::Sagittal, Plane::Lateral] {
-        let mech: Vec<Mechanism> = set.iter().filter_map(|m| m.planar(plane)).collect();
-        let template = crate::compare::mechanisms::template(&mech, plane);
-        let tfile = base.out_dir.join("templates").join(format!("{name}.{}.json", plane.as_str()));
-        crate::io::write_json_atomic(&tfile, &template)?;
-        let mut settings = base.settings.clone();
-        settings.free = Vec::new();
-        crate::fit::settings_from_template(&template, &tfile, &mut settings)?;
-        settings.warm_from = Some(base.out_dir.join(CANDIDATES[0]));
-        let opts =
-            RunOptions { out_dir: dir.clone(), template: Some(template), template_path: Some(tfile), settings, planes: Some(vec![plane]), ..base.clone() };
-        let f = fit_dataset(ds, &opts, &Prefixed { inner: obs, prefix: format!("{name} ({})", plane.as_str()) })?;
-        rated.extend(rate_planar(ds, &opts, &f)?);
+    for (f, r) in per_plane {
         fits.extend(f);
+        rated.extend(r);
     }
     // Each plane's run wrote its own `summary.csv`: one of both.
     if base.shard.is_none() {
@@ -279,16 +300,28 @@ fn fit_planes_apart_selected(ds: &Dataset, planar: &CompareOptions, obs: &dyn Ob
     let mut fits = Vec::new();
     let mut rated: Vec<Ratings> = Vec::new();
     let mut chosen = BTreeMap::new();
-    for plane in [Plane::Sagittal, Plane::Lateral] {
-        let opts = CompareOptions {
-            out_dir: planar.out_dir.join(SELECTION_DIR).join(plane.as_str()),
-            candidates: Candidates::Forward,
-            shard: None,
-            merge: false,
-            ..planar.clone()
-        };
-        let prefix = format!("planes-apart selection ({})", plane.as_str());
-        let (outcome, f) = crate::compare::select_in_plane(ds, plane, &opts, &Prefixed { inner: obs, prefix })?;
+    let planes = [Plane::Sagittal, Plane::Lateral];
+    // Both planes' selections at once (each is the selection one run after the other makes).
+    let selections = super::concurrently(
+        &planes,
+        planar.threads,
+        "planes-apart selection: both planes",
+        0,
+        obs,
+        |plane| format!("planes-apart selection ({})", plane.as_str()),
+        |&plane, o| {
+            let opts = CompareOptions {
+                out_dir: planar.out_dir.join(SELECTION_DIR).join(plane.as_str()),
+                candidates: Candidates::Forward,
+                shard: None,
+                merge: false,
+                threads: None,
+                ..planar.clone()
+            };
+            crate::compare::select_in_plane(ds, plane, &opts, o)
+        },
+    )?;
+    for (plane, (outcome, f)) in planes.into_iter().zip(selections) {
         let (Outcome::Done(file), Some(f)) = (outcome, f) else {
             return Err(Error::Invalid(format!("the planes-apart selection in the {} plane did not finish", plane.as_str())));
         };
@@ -637,11 +670,23 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
     let kernel = |name: &str| template_with(name, &[]);
     let warm_dir = base.out_dir.join("planes-apart-as-2.5d");
     let mut fitted = vec![Fitted { name: "planes-apart".into(), per: fit_planes_apart(ds, &opts_for("planes-apart"), obs, &warm_dir)? }];
-    for name in ["planar", "coupled"] {
-        let mut o = opts_for(name);
-        o.settings.warm_from = Some(warm_dir.clone());
-        fitted.push(Fitted { name: name.into(), per: fit_25d(ds, &o, &kernel(name), name, obs)? });
-    }
+    // The two 2.5D kernels, both from the planes-apart fits, at once.
+    let kernels = ["planar", "coupled"];
+    let n_trials = fitted[0].per.len();
+    let pers = super::concurrently(
+        &kernels,
+        base.threads,
+        "2.5D base structures: fitting planar and coupled",
+        (kernels.len() * n_trials) as u64,
+        obs,
+        |name| name.to_string(),
+        |&name, o| {
+            let mut opts = RunOptions { threads: None, ..opts_for(name) };
+            opts.settings.warm_from = Some(warm_dir.clone());
+            fit_25d(ds, &opts, &kernel(name), name, o)
+        },
+    )?;
+    fitted.extend(kernels.iter().zip(pers).map(|(name, per)| Fitted { name: name.to_string(), per }));
     let base_bics = bics(&fitted.iter().collect::<Vec<_>>())?;
     let ids: Vec<String> = fitted[0].per.keys().cloned().collect();
     let totals: Vec<f64> = base_bics.iter().map(|b| b.values().sum()).collect();
@@ -674,6 +719,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
         let need = ((ids.len() as f64 / 4.0).ceil() as usize).max(3).min(ids.len());
         let n_seg = CombinedFile::default_model().segments.len();
         let shoulder_belt = super::mechanisms::has_shoulder_belt(ds);
+        let mut steps_done = 0usize;
         loop {
             // Every mechanism not yet in is tried at every step (no planar-style dropping of one
             // that failed twice: on series B the bolsters raised the BIC at steps 2 and 3 and
@@ -682,13 +728,14 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
             if options.is_empty() {
                 break;
             }
-            let mut children = Vec::new();
+            let mut jobs = Vec::new();
             for &m in &options {
                 let mut set = current.clone();
                 set.push(m);
                 set.sort();
                 let name = structure_name(&kname, &set);
-                let mut opts = step_for(&name);
+                // In the step's pool (`concurrently`).
+                let mut opts = RunOptions { threads: None, ..step_for(&name) };
                 opts.settings.free = free_of(&set);
                 opts.settings.warm_from = Some(base.out_dir.join(&fitted[parent].name));
                 // Screening effort (as the planar selection's): a lighter swarm, the parent's
@@ -697,9 +744,20 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
                 o.particles = (o.particles / 4).max(8);
                 o.iterations = (o.iterations / 2).max(10);
                 o.probe_starts = 2;
-                let per = fit_25d(ds, &opts, &template_with(&kname, &set), &name, obs)?;
-                children.push((Fitted { name: name.clone(), per }, set));
+                jobs.push((name, set, opts));
             }
+            // The step's structures fitted at once (the same fits as one after the other).
+            let pers = super::concurrently(
+                &jobs,
+                base.threads,
+                &format!("2.5D step {}: fitting {} structures", steps_done + 1, jobs.len()),
+                (jobs.len() * ids.len()) as u64,
+                obs,
+                |(name, _, _)| name.clone(),
+                |(name, set, opts), o| fit_25d(ds, opts, &template_with(&kname, set), name, o),
+            )?;
+            let children: Vec<(Fitted, Vec<Mech25>)> = jobs.into_iter().zip(pers).map(|((name, set, _), per)| (Fitted { name, per }, set)).collect();
+            steps_done += 1;
             // The step's criterion over the parent and its children.
             let step_bics = bics(&std::iter::once(&fitted[parent]).chain(children.iter().map(|c| &c.0)).collect::<Vec<_>>())?;
             let parent_bics = &step_bics[0];

@@ -22,7 +22,7 @@ use crate::error::{Error, Result};
 use crate::fit::settings::{fit_settings, FitOptions};
 use crate::fit::{fit_dataset, up_to_date, FitSettings, RunOptions, Shard, TrialFit, BELT_CHANNEL};
 use crate::modelfile::ModelFile;
-use crate::observe::{Observer, Prefixed};
+use crate::observe::{Grouped, Observer, Prefixed};
 use crate::rating::rate;
 use crate::signal::{Plane, Pulse};
 use crate::sim::{simulate, SimOptions};
@@ -478,6 +478,31 @@ fn best_of(tried: &[usize], bic: &[f64], n_params: &[usize]) -> usize {
     tried[best.unwrap_or(0)]
 }
 
+/// Fit several structures at once: `f` of every job, concurrently (rayon, in a pool of
+/// `threads` workers or the current one; each fit's trials and searches are parallel within
+/// it, so a step's structures and their trials share the cores instead of each structure
+/// waiting for the slowest trial of the one before). One progress stage of `total` items
+/// (`stage`) for all of them: `f` gets a [`Grouped`] observer under its job's name (`name_of`),
+/// and must fit in the current pool (`threads: None` in its own options). The results are
+/// those of fitting one job after the other, in the jobs' order (every fit is deterministic
+/// whatever the thread count); the first error in that order is returned.
+pub(crate) fn concurrently<J: Sync, T: Send>(
+    jobs: &[J],
+    threads: Option<usize>,
+    stage: &str,
+    total: u64,
+    obs: &dyn Observer,
+    name_of: impl Fn(&J) -> String + Sync,
+    f: impl Fn(&J, &dyn Observer) -> Result<T> + Sync,
+) -> Result<Vec<T>> {
+    use rayon::prelude::*;
+    obs.start(stage, total);
+    let run = || -> Vec<Result<T>> { jobs.par_iter().map(|j| f(j, &Grouped { inner: obs, prefix: name_of(j) })).collect() };
+    let results = crate::workers::install(threads, run)?;
+    obs.finish();
+    results.into_iter().collect()
+}
+
 /// Fit one candidate's trials (or a shard of them) under `opts`: its fits when every trial's
 /// fit is there, `None` when only a shard ran or a merge found fits missing.
 #[allow(clippy::too_many_arguments)]
@@ -663,6 +688,7 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
         }
         let mut tried = Vec::new();
         let mut missing = Vec::new();
+        let mut jobs = Vec::new();
         for m in &options {
             let mut set = current.clone();
             set.push(*m);
@@ -671,7 +697,22 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
             let mut settings = screening_settings(&settings_of(&c, opts, &tfile)?);
             settings.warm_from = Some(done[cur_idx].dir.clone());
             let dir = opts.out_dir.join(&c.name);
-            match fit_candidate(ds, plane, &c, &settings, &dir, opts, &format!("step {step}:"), obs)? {
+            jobs.push((c, settings, dir));
+        }
+        // The step's candidates fitted at once (their fits are those of one after the other).
+        let in_pool = CompareOptions { threads: None, ..opts.clone() };
+        let label = format!("step {step}:");
+        let fitted = concurrently(
+            &jobs,
+            opts.threads,
+            &format!("step {step}: fitting {} structures", jobs.len()),
+            (jobs.len() * ds.trials.len()) as u64,
+            obs,
+            |(c, _, _)| c.name.clone(),
+            |(c, settings, dir), o| fit_candidate(ds, plane, c, settings, dir, &in_pool, &label, o),
+        )?;
+        for ((c, settings, dir), fits) in jobs.into_iter().zip(fitted) {
+            match fits {
                 Some(fits) => {
                     tried.push(done.len());
                     done.push(Fitted { cand: c, fits, settings, dir, step, parent: Some(done[cur_idx].cand.name.clone()) });
@@ -772,10 +813,6 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
 
 /// Every fitted candidate's entry (in order) and the fits behind them.
 fn entries_of(ds: &Dataset, plane: Plane, done: &[Fitted], opts: &CompareOptions, ratings: Ratings) -> Result<Vec<CandidateEntry>> {
-    let pool = match opts.threads {
-        Some(n) => Some(rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build().map_err(|e| Error::Invalid(format!("cannot start {n} threads: {e}")))?),
-        None => None,
-    };
     let build = || -> Result<Vec<CandidateEntry>> {
         done.iter()
             .map(|f| {
@@ -786,10 +823,7 @@ fn entries_of(ds: &Dataset, plane: Plane, done: &[Fitted], opts: &CompareOptions
             })
             .collect()
     };
-    match &pool {
-        Some(p) => p.install(build),
-        None => build(),
-    }
+    crate::workers::install(opts.threads, build)?
 }
 
 /// Write `compare.json` and `compare.csv`.
@@ -1165,4 +1199,60 @@ pub fn compare_csv(f: &CompareFile) -> String {
         s.push('\n');
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::observe::{Collect, Event};
+
+    /// Jobs that finish out of order (the first sleeps longest) come back in their order, in one
+    /// stage of the caller's, their items under their names; the first failing job's error in
+    /// the jobs' order is the one returned, whichever fails first in time.
+    #[test]
+    fn concurrent_fits_return_in_order_under_one_stage() {
+        let obs = Collect::default();
+        let jobs: Vec<u64> = vec![30, 20, 10, 0];
+        let out = concurrently(
+            &jobs,
+            Some(4),
+            "step 1: fitting 4 structures",
+            4,
+            &obs,
+            |j| format!("s{j}"),
+            |&j, o| {
+                std::thread::sleep(std::time::Duration::from_millis(j));
+                o.start("fitting", 1);
+                o.item_done("V01");
+                o.finish();
+                Ok(j * 2)
+            },
+        )
+        .unwrap();
+        assert_eq!(out, vec![60, 40, 20, 0]);
+        let ev = obs.events();
+        assert_eq!(ev.first(), Some(&Event::Start("step 1: fitting 4 structures".into(), 4)));
+        assert_eq!(ev.last(), Some(&Event::Finish));
+        assert_eq!(ev.len(), 6, "one stage, four items: {ev:?}");
+        for j in &jobs {
+            assert!(ev.contains(&Event::ItemDone(format!("s{j}: V01"))), "{ev:?}");
+        }
+        let err = concurrently(
+            &jobs,
+            None,
+            "x",
+            4,
+            &obs,
+            |j| j.to_string(),
+            |&j, _| {
+                std::thread::sleep(std::time::Duration::from_millis(j));
+                if j <= 20 {
+                    Err(Error::Invalid(format!("job {j}")))
+                } else {
+                    Ok(j)
+                }
+            },
+        );
+        assert!(matches!(err, Err(Error::Invalid(m)) if m == "job 20"));
+    }
 }

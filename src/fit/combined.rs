@@ -474,12 +474,7 @@ pub fn fit_dataset(ds: &Dataset, opts: &RunOptions, template: &CombinedFile, obs
             })
             .collect()
     };
-    let results = match opts.threads {
-        Some(n) => {
-            rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build().map_err(|e| Error::Invalid(format!("cannot start {n} threads: {e}")))?.install(run)
-        }
-        None => run(),
-    };
+    let results = crate::workers::install(opts.threads, run)?;
     obs.finish();
     let fits: Vec<CombinedFit> = results.into_iter().collect::<Result<_>>()?;
     let summary = match opts.shard {

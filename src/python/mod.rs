@@ -574,6 +574,8 @@ fn default_model<'py>(py: Python<'py>, plane: &str, example: bool) -> PyResult<B
 #[pymodule(name = "occufit")]
 fn occufit_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
+    // Before any parallel work: the stack nested fits need (`workers`).
+    crate::workers::init_global();
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("OccufitError", py.get_type::<OccufitError>())?;
     m.add("DataError", py.get_type::<DataError>())?;
