@@ -60,17 +60,38 @@ fn the_matched_combined_series_chooses_the_coupled_body() {
     for id in c["trials"].as_object().unwrap().keys() {
         assert!(cost("chosen", id) <= cost("coupled", id) * 1.01 + 1e-12, "{id}: {} against {}", cost("chosen", id), cost("coupled", id));
     }
-    // Sharded: two shards fit the base structures, the merge run loads them and fits the
-    // selection; the comparison is the same to the last digit (the fits are shard-independent).
+    // Sharded: in each round the two shards fit their trials of the first stage whose fits are
+    // not all there (the base structures, each step of the selection, the planes-apart fits, each
+    // step of the planes-apart fit's own selection, the population pass), and the merge goes
+    // through every complete stage and waits (exit status 3) at the first that is not; the
+    // comparison they reach is the one run's to the last digit (the fits are shard-independent).
     let sh = tempfile::tempdir().unwrap();
     let compare = |extra: &[&str]| {
-        let o = Command::new(env!("CARGO_BIN_EXE_occufit")).arg("compare").arg(&ds).arg("--out").arg(sh.path()).arg("--quiet").args(extra).output().unwrap();
-        assert!(o.status.success(), "{extra:?}: {}", String::from_utf8_lossy(&o.stderr));
+        Command::new(env!("CARGO_BIN_EXE_occufit")).arg("compare").arg(&ds).arg("--out").arg(sh.path()).arg("--quiet").args(extra).output().unwrap()
     };
-    compare(&["--shard", "1/2"]);
-    compare(&["--shard", "2/2"]);
-    assert!(!sh.path().join("compare.json").exists(), "a shard writes no comparison");
-    compare(&["--merge"]);
+    let mut rounds = 0;
+    loop {
+        rounds += 1;
+        assert!(rounds <= 40, "the sharded comparison did not finish in 40 rounds");
+        for s in ["1/2", "2/2"] {
+            let o = compare(&["--shard", s]);
+            assert!(o.status.success(), "round {rounds}, shard {s}: {}", String::from_utf8_lossy(&o.stderr));
+        }
+        if rounds == 1 {
+            assert!(!sh.path().join("compare.json").exists(), "a shard of an incomplete stage writes no comparison");
+        }
+        let o = compare(&["--merge"]);
+        match o.status.code() {
+            Some(0) => break,
+            Some(3) => assert!(String::from_utf8_lossy(&o.stderr).contains("no fits to merge yet"), "{}", String::from_utf8_lossy(&o.stderr)),
+            _ => panic!("round {rounds}, merge: {}", String::from_utf8_lossy(&o.stderr)),
+        }
+    }
+    // The base structures, at least one step that is not taken, the planes-apart selections'
+    // base fits and the population pass each took a round of the shards (nothing was left to
+    // the merge to fit).
+    let steps = c["steps"].as_array().unwrap().iter().filter(|s| s[3].as_bool().unwrap()).count();
+    assert!(rounds >= 4 + steps, "{rounds} rounds for {steps} steps taken");
     let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(sh.path().join("compare.json")).unwrap()).unwrap();
     assert_eq!(m["chosen"], c["chosen"]);
     let bics = |v: &serde_json::Value| {

@@ -2,7 +2,7 @@
 //! the data choose the body: forward selection over the mechanisms (`compare`).
 
 use super::flags::{RunFlags, SearchFlags};
-use crate::compare::combined::CombinedComparison;
+use crate::compare::combined::Outcome25;
 use crate::compare::{run_compare, Candidates, CompareFile, CompareOptions, Outcome};
 use crate::error::Result;
 use std::path::PathBuf;
@@ -80,7 +80,7 @@ pub fn table_text(f: &CompareFile) -> String {
 ///
 /// Errors: `--models` (a combined series is compared over its own structures), invalid
 /// settings, failures of the fits, and I/O errors.
-pub fn run_combined(ds: &crate::data::Dataset, args: &Args, opts: &CompareOptions, obs: &dyn crate::observe::Observer) -> Result<CombinedComparison> {
+pub fn run_combined(ds: &crate::data::Dataset, args: &Args, opts: &CompareOptions, obs: &dyn crate::observe::Observer) -> Result<Outcome25> {
     if args.models.is_some() {
         return Err(crate::error::Error::Invalid(
             "--models: a combined series is compared over its own three structures (planes-apart, planar, coupled); --models takes planar templates".into(),
@@ -115,7 +115,10 @@ pub fn run(args: Args) -> Result<()> {
     let out_dir = opts.out_dir.clone();
     let start = std::time::Instant::now();
     if ds.maneuver == crate::data::Maneuver::Combined {
-        let c = run_combined(&ds, &args, &opts, &super::progress::Stderr::new(args.run.quiet))?;
+        let c = match run_combined(&ds, &args, &opts, &super::progress::Stderr::new(args.run.quiet))? {
+            Outcome25::Done(c) => c,
+            Outcome25::Waiting { stage, candidates, fitted } => return waiting(&stage, &candidates, fitted, start, opts.merge),
+        };
         eprintln!(
             "{:<28} {:>4} {:>12} {:>10} {:>6} {:>12}  share of rated channels with ISO/TS 18571 >= 0.8",
             "structure", "k", "BIC", "dBIC", "best", "median cost"
@@ -172,19 +175,22 @@ pub fn run(args: Args) -> Result<()> {
             eprintln!("chosen: {}; in {:.1} s; results in {}", f.chosen, start.elapsed().as_secs_f64(), out_dir.join("compare.json").display());
             Ok(())
         }
-        Outcome::Waiting { step, candidates, fitted } => {
-            eprintln!(
-                "{} step {step} ({}) in {:.1} s; the forward selection goes on once every shard of this step is fitted: run the shards again, then `occufit compare --merge` (exit status 3 until the selection is done)",
-                if fitted { "fitted this shard of" } else { "no fits to merge yet for" },
-                candidates.join(", "),
-                start.elapsed().as_secs_f64()
-            );
-            if opts.merge {
-                std::process::exit(3);
-            }
-            Ok(())
-        }
+        Outcome::Waiting { step, candidates, fitted } => waiting(&format!("step {step}"), &candidates, fitted, start, opts.merge),
     }
+}
+
+/// Say where a sharded comparison waits; a merge exits with status 3.
+fn waiting(stage: &str, candidates: &[String], fitted: bool, start: std::time::Instant, merge: bool) -> Result<()> {
+    eprintln!(
+        "{} {stage} ({}) in {:.1} s; the comparison goes on once every shard of this stage is fitted: run the shards again, then `occufit compare --merge` (exit status 3 until the comparison is done)",
+        if fitted { "fitted this shard of" } else { "no fits to merge yet for" },
+        candidates.join(", "),
+        start.elapsed().as_secs_f64()
+    );
+    if merge {
+        std::process::exit(3);
+    }
+    Ok(())
 }
 
 /// The library's options of a comparison with these arguments (the Python module's `compare`

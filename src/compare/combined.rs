@@ -241,41 +241,60 @@ fn planar_info(fits: &[crate::fit::TrialFit], rated: Vec<Ratings>) -> BTreeMap<S
 /// starts), warm-started from the planes-apart fits: the same mechanisms as the selected 2.5D
 /// structure, so that the final choice compares two bodies with the same blocks (one coupled, one
 /// apart) rather than a 2.5D body with blocks against a bare planar one. Fits in
-/// `base.out_dir/<name>/` (`<id>.<plane>.json`, one `summary.csv` of both planes).
-fn fit_planes_apart_with(ds: &Dataset, base: &RunOptions, set: &[Mech25], name: &str, obs: &dyn Observer) -> Result<BTreeMap<String, TrialInfo>> {
+/// `base.out_dir/<name>/` (`<id>.<plane>.json`, one `summary.csv` of both planes). `None` while
+/// the fits wait for shards ([`pass_of`]).
+fn fit_planes_apart_with(ds: &Dataset, base: &RunOptions, set: &[Mech25], name: &str, obs: &dyn Observer) -> Result<Option<PerTrial>> {
     let dir = base.out_dir.join(name);
     let planes = [Plane::Sagittal, Plane::Lateral];
+    let mut opts = Vec::new();
+    for plane in planes {
+        let mech: Vec<Mechanism> = set.iter().filter_map(|m| m.planar(plane)).collect();
+        let template = crate::compare::mechanisms::template(&mech, plane);
+        let tfile = base.out_dir.join("templates").join(format!("{name}.{}.json", plane.as_str()));
+        crate::io::write_json_atomic(&tfile, &template)?;
+        let mut settings = base.settings.clone();
+        settings.free = Vec::new();
+        crate::fit::settings_from_template(&template, &tfile, &mut settings)?;
+        settings.warm_from = Some(base.out_dir.join(CANDIDATES[0]));
+        // In the pool of `concurrently` below.
+        let o = RunOptions {
+            out_dir: dir.clone(),
+            template: Some(template),
+            template_path: Some(tfile),
+            settings,
+            planes: Some(vec![plane]),
+            threads: None,
+            ..base.clone()
+        };
+        opts.push((plane, o));
+    }
+    let complete = || -> Result<bool> {
+        for (_, o) in &opts {
+            if !crate::fit::up_to_date(ds, o)? {
+                return Ok(false);
+            }
+        }
+        Ok(true)
+    };
+    let Some(pass) = pass_of(base, complete)? else { return Ok(None) };
     // Both planes at once (each plane's fits are those of one run after the other).
     let per_plane = super::concurrently(
-        &planes,
+        &opts,
         base.threads,
         &format!("{name}: fitting both planes"),
         (planes.len() * ds.trials.len()) as u64,
         obs,
-        |plane| format!("{name} ({})", plane.as_str()),
-        |&plane, o| {
-            let mech: Vec<Mechanism> = set.iter().filter_map(|m| m.planar(plane)).collect();
-            let template = crate::compare::mechanisms::template(&mech, plane);
-            let tfile = base.out_dir.join("templates").join(format!("{name}.{}.json", plane.as_str()));
-            crate::io::write_json_atomic(&tfile, &template)?;
-            let mut settings = base.settings.clone();
-            settings.free = Vec::new();
-            crate::fit::settings_from_template(&template, &tfile, &mut settings)?;
-            settings.warm_from = Some(base.out_dir.join(CANDIDATES[0]));
-            let opts = RunOptions {
-                out_dir: dir.clone(),
-                template: Some(template),
-                template_path: Some(tfile),
-                settings,
-                planes: Some(vec![plane]),
-                threads: None,
-                ..base.clone()
-            };
-            let f = fit_dataset(ds, &opts, o)?;
-            let r = rate_planar(ds, &opts, &f)?;
+        |(plane, _)| format!("{name} ({})", plane.as_str()),
+        |(_, o), ob| {
+            let o = pass.apply(o.clone());
+            let f = fit_dataset(ds, &o, ob)?;
+            let r = rate_planar(ds, &o, &f)?;
             Ok((f, r))
         },
     )?;
+    if !pass.complete() {
+        return Ok(None);
+    }
     let mut fits = Vec::new();
     let mut rated = Vec::new();
     for (f, r) in per_plane {
@@ -283,11 +302,13 @@ fn fit_planes_apart_with(ds: &Dataset, base: &RunOptions, set: &[Mech25], name: 
         rated.extend(r);
     }
     // Each plane's run wrote its own `summary.csv`: one of both.
-    if base.shard.is_none() {
-        crate::io::write_atomic(&dir.join("summary.csv"), crate::fit::summary_csv(&fits).as_bytes())?;
-    }
-    Ok(planar_info(&fits, rated))
+    crate::io::write_atomic(&dir.join("summary.csv"), crate::fit::summary_csv(&fits).as_bytes())?;
+    Ok(Some(planar_info(&fits, rated)))
 }
+
+/// The planes-apart fit's own selection once done: its fits (`None`: the bare planes-apart fit)
+/// and each plane's chosen structure.
+type OwnSelection = (Option<PerTrial>, BTreeMap<String, String>);
 
 /// The planes-apart fit's own selection: in each plane, the planar forward selection (as
 /// `occufit compare` on a planar series: its mechanisms, rule and population pass) on that
@@ -295,8 +316,9 @@ fn fit_planes_apart_with(ds: &Dataset, base: &RunOptions, set: &[Mech25], name: 
 /// Returns the per-trial information of both planes' chosen fits together (copied to
 /// `<out>/planes-apart-selected/`, with one `summary.csv`), or `None` when neither plane's
 /// selection added a mechanism (the fit is then the bare planes-apart fit), and each plane's
-/// chosen structure.
-fn fit_planes_apart_selected(ds: &Dataset, planar: &CompareOptions, obs: &dyn Observer) -> Result<(Option<PerTrial>, BTreeMap<String, String>)> {
+/// chosen structure; `None` while either plane's selection waits for shards (`--shard`,
+/// `--merge`: each goes as far as the shards have fitted it).
+fn fit_planes_apart_selected(ds: &Dataset, planar: &CompareOptions, obs: &dyn Observer) -> Result<Option<OwnSelection>> {
     let mut fits = Vec::new();
     let mut rated: Vec<Ratings> = Vec::new();
     let mut chosen = BTreeMap::new();
@@ -313,14 +335,17 @@ fn fit_planes_apart_selected(ds: &Dataset, planar: &CompareOptions, obs: &dyn Ob
             let opts = CompareOptions {
                 out_dir: planar.out_dir.join(SELECTION_DIR).join(plane.as_str()),
                 candidates: Candidates::Forward,
-                shard: None,
-                merge: false,
+                // The shards' and the merge's: each plane's selection goes as far as the shards
+                // have fitted it (`compare::run_forward`).
                 threads: None,
                 ..planar.clone()
             };
             crate::compare::select_in_plane(ds, plane, &opts, o)
         },
     )?;
+    if selections.iter().any(|(o, _)| matches!(o, Outcome::Waiting { .. })) {
+        return Ok(None);
+    }
     for (plane, (outcome, f)) in planes.into_iter().zip(selections) {
         let (Outcome::Done(file), Some(f)) = (outcome, f) else {
             return Err(Error::Invalid(format!("the planes-apart selection in the {} plane did not finish", plane.as_str())));
@@ -334,7 +359,7 @@ fn fit_planes_apart_selected(ds: &Dataset, planar: &CompareOptions, obs: &dyn Ob
         fits.extend(f);
     }
     if chosen.values().all(|c| *c == crate::compare::mechanisms::structure_name(&[])) {
-        return Ok((None, chosen));
+        return Ok(Some((None, chosen)));
     }
     // Both planes' chosen fits in one folder, as a planes-apart fit's (`--fits DIR`).
     let dir = planar.out_dir.join(SELECTED);
@@ -343,7 +368,7 @@ fn fit_planes_apart_selected(ds: &Dataset, planar: &CompareOptions, obs: &dyn Ob
         crate::io::write_atomic(&crate::fit::fit_file(&dir, ds, &f.record.trial_id, f.record.plane), &bytes)?;
     }
     crate::io::write_atomic(&dir.join("summary.csv"), crate::fit::summary_csv(&fits).as_bytes())?;
-    Ok((Some(planar_info(&fits, rated)), chosen))
+    Ok(Some((Some(planar_info(&fits, rated)), chosen)))
 }
 
 /// Per trial, the planes-apart fit as a 2.5D warm start: the sagittal fit's gains on the `theta`
@@ -655,23 +680,140 @@ fn template_with(name: &str, set: &[Mech25]) -> CombinedFile {
     t
 }
 
+/// What a run of the combined comparison came to.
+#[derive(Debug, Clone)]
+pub enum Outcome25 {
+    /// The comparison is done (`compare.json` written).
+    Done(CombinedComparison),
+    /// A stage's fits are not all there (`--shard`, `--merge`): the stage and its structures,
+    /// and whether this run fitted its shard of them.
+    Waiting {
+        /// The stage (`base structures`, `2.5D step 2`, ...).
+        stage: String,
+        /// Its structures.
+        candidates: Vec<String>,
+        /// This run fitted its shard of them (`--shard`); `false`: a merge found them incomplete.
+        fitted: bool,
+    },
+}
+
+/// How a stage's fits are made in this run.
+#[derive(Debug, Clone, Copy)]
+enum Pass {
+    /// Every trial (no shards).
+    All,
+    /// Every trial's fit is there (the shards made them): loaded.
+    Load,
+    /// This shard's trials; the stage waits for the others.
+    Shard(crate::fit::Shard),
+}
+
+impl Pass {
+    /// `o` for this pass.
+    fn apply(self, o: RunOptions) -> RunOptions {
+        match self {
+            Pass::All => RunOptions { shard: None, merge: false, ..o },
+            Pass::Load => RunOptions { shard: None, merge: true, ..o },
+            Pass::Shard(sh) => RunOptions { shard: Some(sh), merge: false, ..o },
+        }
+    }
+    /// The stage's fits are all there after this pass.
+    fn complete(self) -> bool {
+        !matches!(self, Pass::Shard(_))
+    }
+}
+
+/// The pass of a stage under `base` (`None`: a merge that finds the stage's fits incomplete).
+/// Without `--shard` or `--merge`, every trial; else the shards' fits are loaded once every
+/// trial's fit of every structure of the stage is up to date (`complete`, asked only then), and
+/// a shard fits its trials until they are.
+fn pass_of(base: &RunOptions, complete: impl FnOnce() -> Result<bool>) -> Result<Option<Pass>> {
+    if base.shard.is_none() && !base.merge {
+        return Ok(Some(Pass::All));
+    }
+    if !base.force && complete()? {
+        return Ok(Some(Pass::Load));
+    }
+    Ok(base.shard.map(Pass::Shard))
+}
+
+/// Every trial's fit of the 2.5D structure `template` under `opts` is up to date.
+fn complete_25d(ds: &Dataset, opts: &RunOptions, template: &CombinedFile) -> Result<bool> {
+    let jobs = crate::fit::combined::jobs(ds, &RunOptions { shard: None, ..opts.clone() }, template)?;
+    Ok(jobs.iter().all(|j| crate::fit::combined::reusable(j).is_some()))
+}
+
+/// A stage of 2.5D structures (`name`, template, options of a run without shards) fitted at once
+/// in this run's pass: `Ok(Some(per structure))` once the stage is complete, `Ok(None)` while it
+/// waits for shards.
+fn stage_25d(
+    ds: &Dataset,
+    base: &RunOptions,
+    jobs: &[(String, CombinedFile, RunOptions)],
+    stage: &str,
+    n_trials: usize,
+    obs: &dyn Observer,
+) -> Result<Option<Vec<BTreeMap<String, TrialInfo>>>> {
+    let complete = || -> Result<bool> {
+        for (_, t, o) in jobs {
+            if !complete_25d(ds, o, t)? {
+                return Ok(false);
+            }
+        }
+        Ok(true)
+    };
+    let Some(pass) = pass_of(base, complete)? else { return Ok(None) };
+    let pers = super::concurrently(
+        jobs,
+        base.threads,
+        &match jobs {
+            [(name, _, _)] => format!("{stage}: fitting {name}"),
+            _ => format!("{stage}: fitting {} structures", jobs.len()),
+        },
+        (jobs.len() * n_trials) as u64,
+        obs,
+        |(name, _, _)| name.clone(),
+        // In the stage's pool.
+        |(name, t, o), ob| fit_25d(ds, &pass.apply(RunOptions { threads: None, ..o.clone() }), t, name, ob),
+    )?;
+    Ok(pass.complete().then_some(pers))
+}
+
 /// Fit the three structures of a combined series under `base.out_dir/<name>/`, go on from the
 /// better 2.5D one by forward selection, choose, and write `compare.json` and `compare.csv`
-/// (not for a shard).
+/// (once every stage is complete).
+///
+/// With `--shard K/N` a run goes through the stages whose fits the shards have all made (loading
+/// them), fits its trials of the first one that is not complete, and returns
+/// [`Outcome25::Waiting`]; with `--merge` it fits nothing and waits at that stage. The stages: the
+/// base structures, each step of the selection, the planes-apart fit with the selection's
+/// mechanisms, each step of the planes-apart fit's own selection per plane, the population pass.
+/// The comparison the shards reach is that of one run (every fit is shard-independent).
 ///
 /// Errors: those of the fits, a trial missing from a candidate's fits, I/O errors.
-pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn Observer) -> Result<CombinedComparison> {
+pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn Observer) -> Result<Outcome25> {
     let opts_for = |name: &str| RunOptions { out_dir: base.out_dir.join(name), template: None, template_path: None, ..base.clone() };
-    // The shards fit the three base structures; the selection after them (its steps, the
-    // planes-apart fits with mechanisms, the population pass) is fitted by the run that merges
-    // them (`--merge`), which loads the shards' base fits.
-    let step_base = RunOptions { merge: false, ..base.clone() };
-    let step_for = |name: &str| RunOptions { merge: false, ..opts_for(name) };
     let kernel = |name: &str| template_with(name, &[]);
     let warm_dir = base.out_dir.join("planes-apart-as-2.5d");
-    let mut fitted = vec![Fitted { name: "planes-apart".into(), per: fit_planes_apart(ds, &opts_for("planes-apart"), obs, &warm_dir)? }];
-    // The two 2.5D kernels, both from the planes-apart fits, at once.
     let kernels = ["planar", "coupled"];
+    let kernel_opts = |name: &str| {
+        let mut o = opts_for(name);
+        o.settings.warm_from = Some(warm_dir.clone());
+        o
+    };
+    let wait = |stage: &str, candidates: Vec<String>| Outcome25::Waiting { stage: stage.into(), candidates, fitted: base.shard.is_some() };
+    // The base structures: planes-apart, then both 2.5D kernels from it at once (a trial's
+    // kernels start from its own planes-apart fit, so a shard fits all three of its trials).
+    let base_names: Vec<String> = CANDIDATES.iter().map(|c| c.to_string()).collect();
+    let base_pass = pass_of(base, || {
+        let mut done = crate::fit::up_to_date(ds, &opts_for(CANDIDATES[0]))?;
+        for k in kernels {
+            done = done && complete_25d(ds, &kernel_opts(k), &kernel(k))?;
+        }
+        Ok(done)
+    })?;
+    let Some(bp) = base_pass else { return Ok(wait("base structures", base_names)) };
+    let mut fitted = vec![Fitted { name: CANDIDATES[0].into(), per: fit_planes_apart(ds, &bp.apply(opts_for(CANDIDATES[0])), obs, &warm_dir)? }];
     let n_trials = fitted[0].per.len();
     let pers = super::concurrently(
         &kernels,
@@ -680,12 +822,11 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
         (kernels.len() * n_trials) as u64,
         obs,
         |name| name.to_string(),
-        |&name, o| {
-            let mut opts = RunOptions { threads: None, ..opts_for(name) };
-            opts.settings.warm_from = Some(warm_dir.clone());
-            fit_25d(ds, &opts, &kernel(name), name, o)
-        },
+        |&name, o| fit_25d(ds, &bp.apply(RunOptions { threads: None, ..kernel_opts(name) }), &kernel(name), name, o),
     )?;
+    if !bp.complete() {
+        return Ok(wait("base structures", base_names));
+    }
     fitted.extend(kernels.iter().zip(pers).map(|(name, per)| Fitted { name: name.to_string(), per }));
     let base_bics = bics(&fitted.iter().collect::<Vec<_>>())?;
     let ids: Vec<String> = fitted[0].per.keys().cloned().collect();
@@ -701,152 +842,151 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
     let lowest = totals[base_i];
     // (total BIC, trials better, the BIC it is measured against)
     let mut cand_bic: Vec<(f64, usize, f64)> = (0..3).map(|c| (totals[c], best[c], lowest)).collect();
-    let mut chosen = base_i;
     let mut steps = Vec::new();
-    let mut final_delta = None;
     let mut final_delta_with = None;
     let mut final_delta_own = None;
-    let mut planes_apart_selection = None;
     let mut chosen_dir = None;
-    if base.shard.is_none() {
-        // Forward selection from the better 2.5D structure, also when the planes-apart fit won
-        // the base round: the bare kernels lack what the planar selection would add to it.
-        let k_i = if totals[1] < totals[2] { 1 } else { 2 };
-        let kname = fitted[k_i].name.clone();
-        let mut current: Vec<Mech25> = Vec::new();
-        let mut parent = k_i;
-        let n = ids.len() as f64;
-        let need = ((ids.len() as f64 / 4.0).ceil() as usize).max(3).min(ids.len());
-        let n_seg = CombinedFile::default_model().segments.len();
-        let shoulder_belt = super::mechanisms::has_shoulder_belt(ds);
-        let mut steps_done = 0usize;
-        loop {
-            // Every mechanism not yet in is tried at every step (no planar-style dropping of one
-            // that failed twice: on series B the bolsters raised the BIC at steps 2 and 3 and
-            // were taken at step 7).
-            let options: Vec<Mech25> = Mech25::ALL.into_iter().filter(|&m| offered(m, &current, n_seg, shoulder_belt)).collect();
-            if options.is_empty() {
-                break;
-            }
-            let mut jobs = Vec::new();
-            for &m in &options {
-                let mut set = current.clone();
-                set.push(m);
-                set.sort();
-                let name = structure_name(&kname, &set);
-                // In the step's pool (`concurrently`).
-                let mut opts = RunOptions { threads: None, ..step_for(&name) };
-                opts.settings.free = free_of(&set);
-                opts.settings.warm_from = Some(base.out_dir.join(&fitted[parent].name));
-                // Screening effort (as the planar selection's): a lighter swarm, the parent's
-                // fit as a warm start, probe starts of the added numbers.
-                let o = &mut opts.settings.optimizer;
-                o.particles = (o.particles / 4).max(8);
-                o.iterations = (o.iterations / 2).max(10);
-                o.probe_starts = 2;
-                jobs.push((name, set, opts));
-            }
-            // The step's structures fitted at once (the same fits as one after the other).
-            let pers = super::concurrently(
-                &jobs,
-                base.threads,
-                &format!("2.5D step {}: fitting {} structures", steps_done + 1, jobs.len()),
-                (jobs.len() * ids.len()) as u64,
-                obs,
-                |(name, _, _)| name.clone(),
-                |(name, set, opts), o| fit_25d(ds, opts, &template_with(&kname, set), name, o),
-            )?;
-            let children: Vec<(Fitted, Vec<Mech25>)> = jobs.into_iter().zip(pers).map(|((name, set, _), per)| (Fitted { name, per }, set)).collect();
-            steps_done += 1;
-            // The step's criterion over the parent and its children.
-            let step_bics = bics(&std::iter::once(&fitted[parent]).chain(children.iter().map(|c| &c.0)).collect::<Vec<_>>())?;
-            let parent_bics = &step_bics[0];
-            let parent_total: f64 = parent_bics.values().sum();
-            let results: Vec<(Fitted, f64, usize, Vec<Mech25>)> = children
-                .into_iter()
-                .zip(&step_bics[1..])
-                .map(|((f, set), b)| {
-                    let better = ids.iter().filter(|id| b[*id] < parent_bics[*id]).count();
-                    (f, b.values().sum(), better, set)
-                })
-                .collect();
-            let (bi, _) = results.iter().enumerate().min_by(|a, b| a.1 .1.total_cmp(&b.1 .1)).expect("options");
-            let mut taken = None;
-            for (i, (f, total, better, set)) in results.into_iter().enumerate() {
-                let delta = total - parent_total;
-                let accept = i == bi && delta < -(10.0 + 2.0 * n) && better >= need;
-                steps.push((f.name.clone(), delta, better, accept));
-                cand_bic.push((total, better, parent_total));
-                fitted.push(f);
-                if accept {
-                    taken = Some((fitted.len() - 1, set));
-                }
-            }
-            match taken {
-                Some((i, set)) => {
-                    parent = i;
-                    current = set;
-                }
-                None => break,
-            }
+    // Forward selection from the better 2.5D structure, also when the planes-apart fit won
+    // the base round: the bare kernels lack what the planar selection would add to it.
+    let k_i = if totals[1] < totals[2] { 1 } else { 2 };
+    let kname = fitted[k_i].name.clone();
+    let mut current: Vec<Mech25> = Vec::new();
+    let mut parent = k_i;
+    let n = ids.len() as f64;
+    let need = ((ids.len() as f64 / 4.0).ceil() as usize).max(3).min(ids.len());
+    let n_seg = CombinedFile::default_model().segments.len();
+    let shoulder_belt = super::mechanisms::has_shoulder_belt(ds);
+    let mut steps_done = 0usize;
+    loop {
+        // Every mechanism not yet in is tried at every step (no planar-style dropping of one
+        // that failed twice: on series B the bolsters raised the BIC at steps 2 and 3 and
+        // were taken at step 7).
+        let options: Vec<Mech25> = Mech25::ALL.into_iter().filter(|&m| offered(m, &current, n_seg, shoulder_belt)).collect();
+        if options.is_empty() {
+            break;
         }
-        // The planes-apart fit with the selected structure's mechanisms in their planar form
-        // (when it has any), so that the final choice is between bodies with the same blocks.
-        let with_i = if current.is_empty() {
-            None
-        } else {
-            let name = structure_name(CANDIDATES[0], &current);
-            let per = fit_planes_apart_with(ds, &step_base, &current, &name, obs)?;
-            fitted.push(Fitted { name, per });
-            Some(fitted.len() - 1)
+        let mut jobs = Vec::new();
+        let mut sets = Vec::new();
+        for &m in &options {
+            let mut set = current.clone();
+            set.push(m);
+            set.sort();
+            let name = structure_name(&kname, &set);
+            let mut opts = opts_for(&name);
+            opts.settings.free = free_of(&set);
+            opts.settings.warm_from = Some(base.out_dir.join(&fitted[parent].name));
+            // Screening effort (as the planar selection's): a lighter swarm, the parent's
+            // fit as a warm start, probe starts of the added numbers.
+            let o = &mut opts.settings.optimizer;
+            o.particles = (o.particles / 4).max(8);
+            o.iterations = (o.iterations / 2).max(10);
+            o.probe_starts = 2;
+            sets.push(set.clone());
+            jobs.push((name, template_with(&kname, &set), opts));
+        }
+        // The step's structures fitted at once (the same fits as one after the other).
+        steps_done += 1;
+        let stage = format!("2.5D step {steps_done}");
+        let Some(pers) = stage_25d(ds, base, &jobs, &stage, ids.len(), obs)? else {
+            return Ok(wait(&stage, jobs.into_iter().map(|j| j.0).collect()));
         };
-        // The planes-apart fit with its own selection in each plane (when either added a
-        // mechanism): a body apart whose blocks differ from the 2.5D selection's.
-        let (own, selection) = fit_planes_apart_selected(ds, planar, obs)?;
-        planes_apart_selection = Some(selection);
-        let own_i = own.map(|per| {
-            fitted.push(Fitted { name: SELECTED.into(), per });
-            fitted.len() - 1
-        });
-        // The selected 2.5D structure against the planes-apart fits, on their common samples:
-        // the lowest total BIC is chosen.
-        let mut finalists = vec![0, parent];
-        finalists.extend(with_i);
-        finalists.extend(own_i);
-        let last = bics(&finalists.iter().map(|&i| &fitted[i]).collect::<Vec<_>>())?;
-        let totals_f: Vec<f64> = last.iter().map(|b| b.values().sum::<f64>()).collect();
-        final_delta = Some(totals_f[1] - totals_f[0]);
-        for (k, i) in finalists.iter().enumerate().skip(2) {
-            let delta = totals_f[1] - totals_f[k];
-            if Some(*i) == with_i {
-                final_delta_with = Some(delta);
-            } else {
-                final_delta_own = Some(delta);
+        let children: Vec<(Fitted, Vec<Mech25>)> = jobs.into_iter().zip(pers).zip(sets).map(|(((name, _, _), per), set)| (Fitted { name, per }, set)).collect();
+        // The step's criterion over the parent and its children.
+        let step_bics = bics(&std::iter::once(&fitted[parent]).chain(children.iter().map(|c| &c.0)).collect::<Vec<_>>())?;
+        let parent_bics = &step_bics[0];
+        let parent_total: f64 = parent_bics.values().sum();
+        let results: Vec<(Fitted, f64, usize, Vec<Mech25>)> = children
+            .into_iter()
+            .zip(&step_bics[1..])
+            .map(|((f, set), b)| {
+                let better = ids.iter().filter(|id| b[*id] < parent_bics[*id]).count();
+                (f, b.values().sum(), better, set)
+            })
+            .collect();
+        let (bi, _) = results.iter().enumerate().min_by(|a, b| a.1 .1.total_cmp(&b.1 .1)).expect("options");
+        let mut taken = None;
+        for (i, (f, total, better, set)) in results.into_iter().enumerate() {
+            let delta = total - parent_total;
+            let accept = i == bi && delta < -(10.0 + 2.0 * n) && better >= need;
+            steps.push((f.name.clone(), delta, better, accept));
+            cand_bic.push((total, better, parent_total));
+            fitted.push(f);
+            if accept {
+                taken = Some((fitted.len() - 1, set));
             }
-            let better = ids.iter().filter(|id| last[k][*id] < last[0][*id]).count();
-            cand_bic.push((totals_f[k], better, totals_f[0]));
-            debug_assert_eq!(cand_bic.len(), i + 1);
         }
-        let best_f = (0..finalists.len()).min_by(|&a, &b| totals_f[a].total_cmp(&totals_f[b])).expect("finalists");
-        chosen = finalists[best_f];
-        if chosen == parent {
-            // The population pass of the chosen structure (as the planar comparison's): from
-            // each trial's own fit, the parameters it put at a search bound held at the median
-            // of the trials that determine them where the trial's BIC supports it.
-            let name = fitted[chosen].name.clone();
-            let from = base.out_dir.join(&name);
-            let mut opts = step_for(super::CHOSEN_DIR);
-            opts.settings.free = free_of(&current);
-            opts.settings.population = Some(population_of(&from, &ids)?);
-            opts.settings.warm_from = Some(from);
-            let per = fit_25d(ds, &opts, &template_with(&kname, &current), &format!("{name} (population pass)"), obs)?;
-            let pass = Fitted { name: format!("{name}{PASS_SUFFIX}"), per };
-            let b = bics(&[&fitted[chosen], &pass])?;
-            let better = ids.iter().filter(|id| b[1][*id] < b[0][*id]).count();
-            cand_bic.push((b[1].values().sum(), better, b[0].values().sum()));
-            fitted.push(pass);
-            chosen_dir = Some(super::CHOSEN_DIR.to_string());
+        match taken {
+            Some((i, set)) => {
+                parent = i;
+                current = set;
+            }
+            None => break,
         }
+    }
+    // The planes-apart fit with the selected structure's mechanisms in their planar form
+    // (when it has any), so that the final choice is between bodies with the same blocks.
+    let with_i = if current.is_empty() {
+        None
+    } else {
+        let name = structure_name(CANDIDATES[0], &current);
+        let Some(per) = fit_planes_apart_with(ds, base, &current, &name, obs)? else {
+            return Ok(wait("the planes-apart fit with the selected mechanisms", vec![name]));
+        };
+        fitted.push(Fitted { name, per });
+        Some(fitted.len() - 1)
+    };
+    // The planes-apart fit with its own selection in each plane (when either added a
+    // mechanism): a body apart whose blocks differ from the 2.5D selection's.
+    let Some((own, selection)) = fit_planes_apart_selected(ds, planar, obs)? else {
+        return Ok(wait("the planes-apart fit's own selection", vec![SELECTED.into()]));
+    };
+    let planes_apart_selection = Some(selection);
+    let own_i = own.map(|per| {
+        fitted.push(Fitted { name: SELECTED.into(), per });
+        fitted.len() - 1
+    });
+    // The selected 2.5D structure against the planes-apart fits, on their common samples:
+    // the lowest total BIC is chosen.
+    let mut finalists = vec![0, parent];
+    finalists.extend(with_i);
+    finalists.extend(own_i);
+    let last = bics(&finalists.iter().map(|&i| &fitted[i]).collect::<Vec<_>>())?;
+    let totals_f: Vec<f64> = last.iter().map(|b| b.values().sum::<f64>()).collect();
+    let final_delta = Some(totals_f[1] - totals_f[0]);
+    for (k, i) in finalists.iter().enumerate().skip(2) {
+        let delta = totals_f[1] - totals_f[k];
+        if Some(*i) == with_i {
+            final_delta_with = Some(delta);
+        } else {
+            final_delta_own = Some(delta);
+        }
+        let better = ids.iter().filter(|id| last[k][*id] < last[0][*id]).count();
+        cand_bic.push((totals_f[k], better, totals_f[0]));
+        debug_assert_eq!(cand_bic.len(), i + 1);
+    }
+    let best_f = (0..finalists.len()).min_by(|&a, &b| totals_f[a].total_cmp(&totals_f[b])).expect("finalists");
+    let chosen = finalists[best_f];
+    if chosen == parent {
+        // The population pass of the chosen structure (as the planar comparison's): from
+        // each trial's own fit, the parameters it put at a search bound held at the median
+        // of the trials that determine them where the trial's BIC supports it.
+        let name = fitted[chosen].name.clone();
+        let from = base.out_dir.join(&name);
+        let mut opts = opts_for(super::CHOSEN_DIR);
+        opts.settings.free = free_of(&current);
+        opts.settings.population = Some(population_of(&from, &ids)?);
+        opts.settings.warm_from = Some(from);
+        let jobs = [(format!("{name}{PASS_SUFFIX}"), template_with(&kname, &current), opts)];
+        let Some(mut pers) = stage_25d(ds, base, &jobs, "the population pass", ids.len(), obs)? else {
+            return Ok(wait("the population pass", vec![jobs[0].0.clone()]));
+        };
+        let per = pers.remove(0);
+        let pass = Fitted { name: format!("{name}{PASS_SUFFIX}"), per };
+        let b = bics(&[&fitted[chosen], &pass])?;
+        let better = ids.iter().filter(|id| b[1][*id] < b[0][*id]).count();
+        cand_bic.push((b[1].values().sum(), better, b[0].values().sum()));
+        fitted.push(pass);
+        chosen_dir = Some(super::CHOSEN_DIR.to_string());
     }
     let median = |mut v: Vec<f64>| {
         v.sort_by(|a, b| a.total_cmp(b));
@@ -899,34 +1039,32 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
         final_delta_bic_vs_planes_apart_selected: final_delta_own,
         trials,
     };
-    if base.shard.is_none() {
-        crate::io::write_json_atomic(&base.out_dir.join("compare.json"), &out)?;
-        let mut csv = String::from("candidate,n_parameters,bic,delta_bic,trials_best,median_cost,at_bound_fraction,chosen");
-        let chans: Vec<String> = out.candidates.first().map(|c| c.rated_0_8.keys().cloned().collect()).unwrap_or_default();
-        for c in &chans {
-            csv.push_str(&format!(",{c}.share_iso_ge_0_8"));
+    crate::io::write_json_atomic(&base.out_dir.join("compare.json"), &out)?;
+    let mut csv = String::from("candidate,n_parameters,bic,delta_bic,trials_best,median_cost,at_bound_fraction,chosen");
+    let chans: Vec<String> = out.candidates.first().map(|c| c.rated_0_8.keys().cloned().collect()).unwrap_or_default();
+    for c in &chans {
+        csv.push_str(&format!(",{c}.share_iso_ge_0_8"));
+    }
+    csv.push('\n');
+    for c in &out.candidates {
+        csv.push_str(&format!(
+            "{},{},{:.3},{:.3},{},{:.6},{:.4},{}",
+            c.name,
+            c.n_parameters,
+            c.bic,
+            c.delta_bic,
+            c.trials_best,
+            c.median_cost,
+            c.at_bound_fraction,
+            c.name == out.chosen
+        ));
+        for ch in &chans {
+            csv.push_str(&format!(",{:.3}", c.rated_0_8.get(ch).map_or(f64::NAN, |x| x.0)));
         }
         csv.push('\n');
-        for c in &out.candidates {
-            csv.push_str(&format!(
-                "{},{},{:.3},{:.3},{},{:.6},{:.4},{}",
-                c.name,
-                c.n_parameters,
-                c.bic,
-                c.delta_bic,
-                c.trials_best,
-                c.median_cost,
-                c.at_bound_fraction,
-                c.name == out.chosen
-            ));
-            for ch in &chans {
-                csv.push_str(&format!(",{:.3}", c.rated_0_8.get(ch).map_or(f64::NAN, |x| x.0)));
-            }
-            csv.push('\n');
-        }
-        crate::io::write_atomic(&base.out_dir.join("compare.csv"), csv.as_bytes())?;
     }
-    Ok(out)
+    crate::io::write_atomic(&base.out_dir.join("compare.csv"), csv.as_bytes())?;
+    Ok(Outcome25::Done(out))
 }
 
 #[cfg(test)]

@@ -398,7 +398,12 @@ fn compare<'py>(
     };
     let opts = cli::compare::options(&args).map_err(|e| to_py(py, e))?;
     if ds.maneuver == crate::data::Maneuver::Combined {
-        let c = run::run(py, &progress, move |obs| cli::compare::run_combined(&ds, &args, &opts, obs))?;
+        let c = run::run(py, &progress, move |obs| match cli::compare::run_combined(&ds, &args, &opts, obs)? {
+            crate::compare::combined::Outcome25::Done(c) => Ok(c),
+            crate::compare::combined::Outcome25::Waiting { stage, .. } => {
+                Err(crate::error::Error::Invalid(format!("the comparison waits for the fits of {stage}")))
+            }
+        })?;
         return json_value(py, &serde_json::to_value(&c).unwrap_or_default());
     }
     let f = run::run(py, &progress, move |obs| match crate::compare::run_compare(&ds, &opts, obs)? {
