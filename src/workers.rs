@@ -25,14 +25,23 @@ pub fn pool(n: usize) -> Result<rayon::ThreadPool> {
 }
 
 /// `f` in a pool of `threads` workers, or in the current pool (rayon's global one, or the pool
-/// `f`'s caller runs in) for `None`.
+/// `f`'s caller runs in) for `None`. A caller already on a worker of a pool of `threads`
+/// workers runs `f` in place: the parallel work nested in a comparison's step (its structures,
+/// their trials, each trial's search) shares the step's pool rather than start a pool of that
+/// many more threads per structure (the results are the same: no result depends on the
+/// thread count).
 ///
 /// Errors: the threads cannot be started.
 pub fn install<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
     match threads {
-        Some(n) => Ok(pool(n)?.install(f)),
-        None => Ok(f()),
+        Some(n) if !in_pool_of(n) => Ok(pool(n)?.install(f)),
+        _ => Ok(f()),
     }
+}
+
+/// Whether the calling thread is a worker of a rayon pool of `n` workers (at least one).
+fn in_pool_of(n: usize) -> bool {
+    rayon::current_thread_index().is_some() && rayon::current_num_threads() == n.max(1)
 }
 
 /// Give rayon's global pool (one worker per core) [`WORKER_STACK_BYTES`] of stack. The CLI and
@@ -68,5 +77,23 @@ mod tests {
             std::thread::Builder::new().stack_size(WORKER_STACK_BYTES).spawn(move || deep(n)).unwrap().join().unwrap()
         }
         assert!(matches!(install(None, || 7), Ok(7)));
+    }
+
+    /// A nested `install` of the size of the pool it runs in stays in that pool (no new
+    /// threads); another size gets a pool of its own.
+    #[test]
+    fn a_nested_install_of_the_same_size_runs_in_place() {
+        let outer = pool(3).unwrap();
+        let (same, other) = outer.install(|| {
+            let me = std::thread::current().id();
+            let same = install(Some(3), || (std::thread::current().id() == me, rayon::current_num_threads())).unwrap();
+            let other = install(Some(2), || (std::thread::current().id() == me, rayon::current_num_threads())).unwrap();
+            (same, other)
+        });
+        assert_eq!(same, (true, 3));
+        assert_eq!(other, (false, 2));
+        // Outside any pool, a pool of the size asked.
+        assert_eq!(install(Some(3), rayon::current_num_threads).unwrap(), 3);
+        assert!(rayon::current_thread_index().is_none());
     }
 }

@@ -304,6 +304,14 @@ fn threads_and_shards_give_the_same_comparison() {
     }
     assert!(rounds >= 2);
     assert_eq!(without_paths(load(&sh)), without_paths(load(&one)));
+    // A forced shard of a selection would refit its first step every round: refused, nothing
+    // written.
+    let forced = dir.path().join("forced");
+    let r = compare(&ds, &forced, &[&quick[..], &["--shard", "1/2", "--force"]].concat());
+    assert_eq!(r.status.code(), Some(2), "{}", String::from_utf8_lossy(&r.stderr));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("--force with --shard") && err.contains(forced.to_str().unwrap()), "{err}");
+    assert!(!forced.exists());
 }
 
 #[test]

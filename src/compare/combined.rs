@@ -256,33 +256,16 @@ fn fit_planes_apart_with(ds: &Dataset, base: &RunOptions, set: &[Mech25], name: 
         settings.free = Vec::new();
         crate::fit::settings_from_template(&template, &tfile, &mut settings)?;
         settings.warm_from = Some(base.out_dir.join(CANDIDATES[0]));
-        // In the pool of `concurrently` below.
-        let o = RunOptions {
-            out_dir: dir.clone(),
-            template: Some(template),
-            template_path: Some(tfile),
-            settings,
-            planes: Some(vec![plane]),
-            threads: None,
-            ..base.clone()
-        };
+        let o = RunOptions { out_dir: dir.clone(), template: Some(template), template_path: Some(tfile), settings, planes: Some(vec![plane]), ..base.clone() };
         opts.push((plane, o));
     }
-    let complete = || -> Result<bool> {
-        for (_, o) in &opts {
-            if !crate::fit::up_to_date(ds, o)? {
-                return Ok(false);
-            }
-        }
-        Ok(true)
-    };
-    let Some(pass) = pass_of(base, complete)? else { return Ok(None) };
+    let Some(pass) = pass_of(base, || all_of(opts.iter().map(|(_, o)| crate::fit::up_to_date(ds, o))))? else { return Ok(None) };
     // Both planes at once (each plane's fits are those of one run after the other).
     let per_plane = super::concurrently(
         &opts,
         base.threads,
         &format!("{name}: fitting both planes"),
-        (planes.len() * ds.trials.len()) as u64,
+        (planes.len() * pass.trials(ds.trials.len())) as u64,
         obs,
         |(plane, _)| format!("{name} ({})", plane.as_str()),
         |(_, o), ob| {
@@ -337,7 +320,6 @@ fn fit_planes_apart_selected(ds: &Dataset, planar: &CompareOptions, obs: &dyn Ob
                 candidates: Candidates::Forward,
                 // The shards' and the merge's: each plane's selection goes as far as the shards
                 // have fitted it (`compare::run_forward`).
-                threads: None,
                 ..planar.clone()
             };
             crate::compare::select_in_plane(ds, plane, &opts, o)
@@ -717,6 +699,13 @@ impl Pass {
             Pass::Shard(sh) => RunOptions { shard: Some(sh), merge: false, ..o },
         }
     }
+    /// The trials a structure's fit takes in this pass, of `n`.
+    fn trials(self, n: usize) -> usize {
+        match self {
+            Pass::Shard(sh) => (0..n).filter(|&i| sh.holds(i)).count(),
+            Pass::All | Pass::Load => n,
+        }
+    }
     /// The stage's fits are all there after this pass.
     fn complete(self) -> bool {
         !matches!(self, Pass::Shard(_))
@@ -737,6 +726,19 @@ fn pass_of(base: &RunOptions, complete: impl FnOnce() -> Result<bool>) -> Result
     Ok(base.shard.map(Pass::Shard))
 }
 
+/// Every check true, asked in order until one is false (a stage's structures: the later ones'
+/// fits are not read once one is incomplete).
+///
+/// Errors: the first check's error.
+fn all_of(checks: impl IntoIterator<Item = Result<bool>>) -> Result<bool> {
+    for c in checks {
+        if !c? {
+            return Ok(false);
+        }
+    }
+    Ok(true)
+}
+
 /// Every trial's fit of the 2.5D structure `template` under `opts` is up to date.
 fn complete_25d(ds: &Dataset, opts: &RunOptions, template: &CombinedFile) -> Result<bool> {
     let jobs = crate::fit::combined::jobs(ds, &RunOptions { shard: None, ..opts.clone() }, template)?;
@@ -754,15 +756,7 @@ fn stage_25d(
     n_trials: usize,
     obs: &dyn Observer,
 ) -> Result<Option<Vec<BTreeMap<String, TrialInfo>>>> {
-    let complete = || -> Result<bool> {
-        for (_, t, o) in jobs {
-            if !complete_25d(ds, o, t)? {
-                return Ok(false);
-            }
-        }
-        Ok(true)
-    };
-    let Some(pass) = pass_of(base, complete)? else { return Ok(None) };
+    let Some(pass) = pass_of(base, || all_of(jobs.iter().map(|(_, t, o)| complete_25d(ds, o, t))))? else { return Ok(None) };
     let pers = super::concurrently(
         jobs,
         base.threads,
@@ -770,11 +764,10 @@ fn stage_25d(
             [(name, _, _)] => format!("{stage}: fitting {name}"),
             _ => format!("{stage}: fitting {} structures", jobs.len()),
         },
-        (jobs.len() * n_trials) as u64,
+        (jobs.len() * pass.trials(n_trials)) as u64,
         obs,
         |(name, _, _)| name.clone(),
-        // In the stage's pool.
-        |(name, t, o), ob| fit_25d(ds, &pass.apply(RunOptions { threads: None, ..o.clone() }), t, name, ob),
+        |(name, t, o), ob| fit_25d(ds, &pass.apply(o.clone()), t, name, ob),
     )?;
     Ok(pass.complete().then_some(pers))
 }
@@ -790,8 +783,10 @@ fn stage_25d(
 /// mechanisms, each step of the planes-apart fit's own selection per plane, the population pass.
 /// The comparison the shards reach is that of one run (every fit is shard-independent).
 ///
-/// Errors: those of the fits, a trial missing from a candidate's fits, I/O errors.
+/// Errors: `--force` with `--shard` ([`super::refuse_forced_shards`]), those of the fits, a
+/// trial missing from a candidate's fits, I/O errors.
 pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn Observer) -> Result<Outcome25> {
+    super::refuse_forced_shards(base.force, base.shard.is_some(), &base.out_dir)?;
     let opts_for = |name: &str| RunOptions { out_dir: base.out_dir.join(name), template: None, template_path: None, ..base.clone() };
     let kernel = |name: &str| template_with(name, &[]);
     let warm_dir = base.out_dir.join("planes-apart-as-2.5d");
@@ -806,11 +801,8 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
     // kernels start from its own planes-apart fit, so a shard fits all three of its trials).
     let base_names: Vec<String> = CANDIDATES.iter().map(|c| c.to_string()).collect();
     let base_pass = pass_of(base, || {
-        let mut done = crate::fit::up_to_date(ds, &opts_for(CANDIDATES[0]))?;
-        for k in kernels {
-            done = done && complete_25d(ds, &kernel_opts(k), &kernel(k))?;
-        }
-        Ok(done)
+        let planes_apart = std::iter::once_with(|| crate::fit::up_to_date(ds, &opts_for(CANDIDATES[0])));
+        all_of(planes_apart.chain(kernels.iter().map(|k| complete_25d(ds, &kernel_opts(k), &kernel(k)))))
     })?;
     let Some(bp) = base_pass else { return Ok(wait("base structures", base_names)) };
     let mut fitted = vec![Fitted { name: CANDIDATES[0].into(), per: fit_planes_apart(ds, &bp.apply(opts_for(CANDIDATES[0])), obs, &warm_dir)? }];
@@ -822,7 +814,7 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
         (kernels.len() * n_trials) as u64,
         obs,
         |name| name.to_string(),
-        |&name, o| fit_25d(ds, &bp.apply(RunOptions { threads: None, ..kernel_opts(name) }), &kernel(name), name, o),
+        |&name, o| fit_25d(ds, &bp.apply(kernel_opts(name)), &kernel(name), name, o),
     )?;
     if !bp.complete() {
         return Ok(wait("base structures", base_names));

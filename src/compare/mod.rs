@@ -483,7 +483,8 @@ fn best_of(tried: &[usize], bic: &[f64], n_params: &[usize]) -> usize {
 /// it, so a step's structures and their trials share the cores instead of each structure
 /// waiting for the slowest trial of the one before). One progress stage of `total` items
 /// (`stage`) for all of them: `f` gets a [`Grouped`] observer under its job's name (`name_of`),
-/// and must fit in the current pool (`threads: None` in its own options). The results are
+/// and fits in the pool it is called in (a fit asking for the pool's size of workers runs in it:
+/// [`crate::workers::install`]). The results are
 /// those of fitting one job after the other, in the jobs' order (every fit is deterministic
 /// whatever the thread count); the first error in that order is returned.
 pub(crate) fn concurrently<J: Sync, T: Send>(
@@ -562,12 +563,32 @@ pub fn run_compare(ds: &Dataset, opts: &CompareOptions, obs: &dyn Observer) -> R
         )));
     }
     let plane = planes[0];
+    if matches!(opts.candidates, Candidates::Forward) {
+        refuse_forced_shards(opts.force, opts.shard.is_some(), &opts.out_dir)?;
+    }
     let tdir = opts.out_dir.join("templates");
     std::fs::create_dir_all(&tdir).map_err(|e| Error::io(&tdir, e))?;
     match &opts.candidates {
         Candidates::Models(paths) => run_models(ds, plane, paths, opts, obs),
         Candidates::Forward => Ok(run_forward(ds, plane, opts, obs)?.0),
     }
+}
+
+/// `--force` with `--shard` in a comparison that goes by stages (forward selection, a combined
+/// series) is refused: each round of shards and `--merge` takes the first stage whose fits are
+/// not all there, and a forced shard refits its trials of the first stage every round, so no
+/// stage after it would ever be reached. (With `--models` the comparison is one stage: a forced
+/// shard refits its trials once and the merge loads them.)
+///
+/// Errors: both given.
+pub(crate) fn refuse_forced_shards(force: bool, shard: bool, out_dir: &Path) -> Result<()> {
+    if force && shard {
+        return Err(Error::Invalid(format!(
+            "--force with --shard: a sharded comparison goes stage by stage (each round of shards and --merge fits the first stage not yet complete), and a forced shard would refit the first stage every round; to fit again, remove `{}` (or the structures' folders in it) and run the shards without --force",
+            out_dir.display()
+        )));
+    }
+    Ok(())
 }
 
 /// A fitted candidate: its description, fits, settings, folder and (forward selection) its
@@ -700,16 +721,17 @@ fn run_forward(ds: &Dataset, plane: Plane, opts: &CompareOptions, obs: &dyn Obse
             jobs.push((c, settings, dir));
         }
         // The step's candidates fitted at once (their fits are those of one after the other).
-        let in_pool = CompareOptions { threads: None, ..opts.clone() };
         let label = format!("step {step}:");
         let fitted = concurrently(
             &jobs,
             opts.threads,
             &format!("step {step}: fitting {} structures", jobs.len()),
-            (jobs.len() * ds.trials.len()) as u64,
+            // A shard's structures fit its trials, a structure whose fits are all there loads
+            // every trial's: a count without a bar then.
+            if opts.shard.is_some() { 0 } else { (jobs.len() * ds.trials.len()) as u64 },
             obs,
             |(c, _, _)| c.name.clone(),
-            |(c, settings, dir), o| fit_candidate(ds, plane, c, settings, dir, &in_pool, &label, o),
+            |(c, settings, dir), o| fit_candidate(ds, plane, c, settings, dir, opts, &label, o),
         )?;
         for ((c, settings, dir), fits) in jobs.into_iter().zip(fitted) {
             match fits {
