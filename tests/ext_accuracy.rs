@@ -138,3 +138,43 @@ fn subject_scaling_matches_the_reference() {
     }
     assert!(n >= 3, "scaling cases: {n}");
 }
+
+/// A lag faster than the pulse's sample interval (a 5 ms activation lag, or 3 ms excitation
+/// with 30 ms activation, on a noisy 100 Hz pulse) is resolved: the default step is at most the
+/// shortest time constant, and the run is within 2e-4 deg of the same integrator at a 0.05 ms
+/// step planar (a fifth of the planar blocks' 1e-3 deg), within 5e-4 deg in 2.5D (a twentieth of
+/// its 0.01 deg), every block of the examples. With steps of twice the time constant (the bound
+/// until session 18), RK4 damps the lag's transient by 0.33 per step against the exact 0.14:
+/// 2.0e-3 deg planar and 5.3e-3 deg in 2.5D on the 5 ms lag (now 5.3e-5 and 1.5e-4).
+#[test]
+fn a_lag_faster_than_the_samples_is_resolved() {
+    use occufit::modelfile::blocks::{example_model, Activation};
+    use occufit::modelfile::combined::CombinedFile;
+    let t: Vec<f64> = (0..=250).map(|i| -0.2 + i as f64 * 0.01).collect();
+    let mut seed = 12345u64;
+    let mut noise = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.1
+    };
+    let ramp = |x: f64| if x <= 0.0 { 0.0 } else { (x / 0.25).min(1.0) };
+    let ax: Vec<f64> = t.iter().map(|&x| -0.6 * 9.80665 * ramp(x) + noise()).collect();
+    let ay: Vec<f64> = t.iter().map(|&x| 0.85 * 9.80665 * ramp(x) + noise()).collect();
+    let pulse = Pulse::new(t.clone(), ax.clone()).unwrap();
+    let loads = occufit::signal::Loads::new(t.clone(), ax, ay).unwrap();
+    let fine = SimOptions { max_step_s: 5e-5, ..SimOptions::default() };
+    let worst = |a: &Trace, b: &Trace| a.angles_deg.iter().flatten().zip(b.angles_deg.iter().flatten()).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    for (exc, act, delay) in [(0.0, 0.005, 0.0), (0.003, 0.03, 0.02), (0.005, 0.02, 0.02)] {
+        let lags = Activation { excitation_tau_s: exc, activation_tau_s: act };
+        let mut m = example_model(occufit::signal::Plane::Sagittal);
+        m.controller.activation = Some(lags);
+        m.controller.neural_delay_s = Some(delay);
+        let e = worst(&simulate(&m, &pulse, &t, &SimOptions::default()).unwrap(), &simulate(&m, &pulse, &t, &fine).unwrap());
+        let mut c = CombinedFile::example_model();
+        c.controller.activation = Some(lags);
+        c.controller.neural_delay_s = Some(delay);
+        let sim25 = |o: &SimOptions| occufit::sim::combined::simulate(&c, &loads, &t, o).unwrap();
+        let e25 = worst(&sim25(&SimOptions::default()), &sim25(&fine));
+        eprintln!("lags {exc} s / {act} s, delay {delay} s: planar {e:.2e} deg, 2.5D {e25:.2e} deg");
+        assert!(e < 2e-4 && e25 < 5e-4, "lags {exc} / {act} s, delay {delay} s: planar {e:.2e} deg, 2.5D {e25:.2e} deg");
+    }
+}

@@ -128,7 +128,7 @@ pub fn lookup<'a>(json: &'a mut Value, path: &str) -> std::result::Result<&'a mu
 
 /// Time constants and delays below this, s, are no lag or delay at all when fitted: their effect
 /// on recordings sampled at 1 kHz or less is below the marker noise, and the integrator's step,
-/// bounded by twice the shortest lag and by the delay, would become the cost of the fit. With a
+/// bounded by the shortest lag and by the delay, would become the cost of the fit. With a
 /// lower search bound of 0 the no-effect value (0) is then reachable exactly.
 pub const MIN_EFFECTIVE_TIME_S: f64 = 1e-3;
 

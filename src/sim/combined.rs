@@ -5,7 +5,7 @@
 //!   right-hand side is not smooth: the pulse's sample times, the output times, both perception
 //!   times, the kinks of a `delayed` feedforward, the retraction table's times and, with a neural
 //!   delay `d`, the pulse's sample times, `t_start`, both `tp` and every located switch `+ d`;
-//!   between knots equal steps of at most `min(max_step_s, d, 2 tau_min)`;
+//!   between knots equal steps of at most `min(max_step_s, d, tau_min)`;
 //! - contacts and the belt keep a fixed mode over a step; a sign change of a switching function
 //!   is located on the step's continuous extension (Illinois, to [`rk4::LOCATE_TOL_S`]), the step is
 //!   redone up to it and the mode flips;
@@ -144,7 +144,7 @@ impl<const Q: usize> Rhs<'_, Q> {
     }
 }
 
-/// The largest step: `min(max_step_s, d, 2 tau_min)`.
+/// The largest step: `min(max_step_s, d, tau_min)`.
 fn step_bound<const Q: usize>(ctl: &Controller25<Q>, opts: &SimOptions) -> f64 {
     step_bound_of(opts.max_step_s, ctl.delay_s, &ctl.lags[..ctl.n_lags])
 }

@@ -7,9 +7,9 @@
 //!   pulse's sample times, the output times, `tp`, the kinks of a `delayed` feedforward, the
 //!   retraction table's times and, with a neural delay `d`, `t_start + d`, `tp + d`, the pulse's
 //!   sample times `+ d` and every located contact/belt switch `+ d` (where the sensed state has a
-//!   kink). Between knots, equal steps of at most `h = min(max_step_s, d, 2 tau_min)`
-//!   (`tau_min` the shortest activation time constant: a lag is resolved by at least two
-//!   steps per time constant; measured errors in docs/blocks.md).
+//!   kink). Between knots, equal steps of at most `h = min(max_step_s, d, tau_min)`
+//!   (`tau_min` the shortest activation time constant: at least one step per time constant;
+//!   two time constants a step left a 5 ms lag 2e-3 deg off on a 100 Hz pulse, docs/blocks.md).
 //! - *Switches*: each contact and the belt keep a fixed mode (on/off) over a step, so the
 //!   right-hand side is smooth within it. After each step the switching functions
 //!   `min(delta, k delta + c delta')` (belt: `min(eps, k eps + c L')`) are checked; where one
@@ -110,12 +110,12 @@ pub struct ExtOut<'a, const N: usize> {
     pub rates: Option<&'a mut [SVector<f64, N>]>,
 }
 
-/// The largest step of a model: `min(max_step_s, d, 2 tau_min)`.
+/// The largest step of a model: `min(max_step_s, d, tau_min)`.
 pub fn step_bound<const N: usize>(ctl: &Muscles<N>, opts: &SimOptions) -> f64 {
     step_bound_of(opts.max_step_s, ctl.delay_s, &ctl.lags[..ctl.n_lags])
 }
 
-/// `min(max_step_s, d, 2 tau_min)` of a delay `d` (none when 0) and lag time constants `lags`
+/// `min(max_step_s, d, tau_min)` of a delay `d` (none when 0) and lag time constants `lags`
 /// (the 2.5D integrator's bound too).
 pub(super) fn step_bound_of(max_step_s: f64, delay_s: f64, lags: &[f64]) -> f64 {
     let mut h = max_step_s;
@@ -130,8 +130,10 @@ pub(super) fn step_bound_of(max_step_s: f64, delay_s: f64, lags: &[f64]) -> f64 
 
 pub use super::rk4::LOCATE_TOL_S;
 
-/// Steps are at most this many times the shortest activation time constant.
-pub const LAG_STEP_FACTOR: f64 = 2.0;
+/// Steps are at most this many times the shortest activation time constant (RK4 on a lag at
+/// `h = tau` damps its transient by 0.375 per step against the exact 0.368; at `2 tau`, 0.33
+/// against 0.14).
+pub const LAG_STEP_FACTOR: f64 = 1.0;
 
 struct Rhs<'a, const N: usize> {
     body: &'a Body<N>,
