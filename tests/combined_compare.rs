@@ -100,6 +100,23 @@ fn the_matched_combined_series_chooses_the_coupled_body() {
     assert_eq!(bics(&m), bics(&c));
 }
 
+/// A forced shard would refit the base structures every round: refused (exit 2) before any fit,
+/// no output folder.
+fn assert_a_forced_shard_is_refused(data: &std::path::Path, dir: &std::path::Path) {
+    let forced = dir.join("forced");
+    let out = Command::new(env!("CARGO_BIN_EXE_occufit"))
+        .arg("compare")
+        .arg(data)
+        .arg("--out")
+        .arg(&forced)
+        .args(["--shard", "2/3", "--force", "--quiet"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--force with --shard"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!forced.exists());
+}
+
 /// The synthetic series' sample times: -0.5 s to 2.5 s at 100 Hz.
 fn series_times() -> Vec<f64> {
     (0..=300).map(|i| -0.5 + i as f64 * 0.01).collect()
@@ -210,19 +227,7 @@ fn a_body_apart_with_other_joints_per_plane_is_chosen_by_its_own_selection() {
     let data = tempfile::tempdir().unwrap();
     planes_apart_series(data.path(), 6, ["torso", "head"]);
     let dir = tempfile::tempdir().unwrap();
-    // A forced shard would refit the base structures every round: refused before any fit.
-    let forced = dir.path().join("forced");
-    let out = Command::new(env!("CARGO_BIN_EXE_occufit"))
-        .arg("compare")
-        .arg(data.path())
-        .arg("--out")
-        .arg(&forced)
-        .args(["--shard", "2/3", "--force", "--quiet"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--force with --shard"), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(!forced.exists());
+    assert_a_forced_shard_is_refused(data.path(), dir.path());
     let out = Command::new(env!("CARGO_BIN_EXE_occufit")).arg("compare").arg(data.path()).arg("--out").arg(dir.path()).arg("--quiet").output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("compare.json")).unwrap()).unwrap();
@@ -335,19 +340,7 @@ fn a_belted_body_is_given_the_belt_over_its_own_shoulder_and_the_recorded_force_
     let data = tempfile::tempdir().unwrap();
     belted_series(data.path(), 6);
     let dir = tempfile::tempdir().unwrap();
-    // A forced shard would refit the base structures every round: refused before any fit.
-    let forced = dir.path().join("forced");
-    let out = Command::new(env!("CARGO_BIN_EXE_occufit"))
-        .arg("compare")
-        .arg(data.path())
-        .arg("--out")
-        .arg(&forced)
-        .args(["--shard", "2/3", "--force", "--quiet"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--force with --shard"), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(!forced.exists());
+    assert_a_forced_shard_is_refused(data.path(), dir.path());
     let out = Command::new(env!("CARGO_BIN_EXE_occufit")).arg("compare").arg(data.path()).arg("--out").arg(dir.path()).arg("--quiet").output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("compare.json")).unwrap()).unwrap();

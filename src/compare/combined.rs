@@ -757,7 +757,22 @@ fn stage_25d(
     obs: &dyn Observer,
 ) -> Result<Option<Vec<BTreeMap<String, TrialInfo>>>> {
     let Some(pass) = pass_of(base, || all_of(jobs.iter().map(|(_, t, o)| complete_25d(ds, o, t))))? else { return Ok(None) };
-    let pers = super::concurrently(
+    let pers = fit_25d_in(ds, base, pass, jobs, stage, n_trials, obs)?;
+    Ok(pass.complete().then_some(pers))
+}
+
+/// The 2.5D structures `jobs` fitted at once in `pass` (`n_trials` trials without shards), one
+/// progress stage under `stage`.
+fn fit_25d_in(
+    ds: &Dataset,
+    base: &RunOptions,
+    pass: Pass,
+    jobs: &[(String, CombinedFile, RunOptions)],
+    stage: &str,
+    n_trials: usize,
+    obs: &dyn Observer,
+) -> Result<Vec<BTreeMap<String, TrialInfo>>> {
+    super::concurrently(
         jobs,
         base.threads,
         &match jobs {
@@ -768,8 +783,7 @@ fn stage_25d(
         obs,
         |(name, _, _)| name.clone(),
         |(name, t, o), ob| fit_25d(ds, &pass.apply(o.clone()), t, name, ob),
-    )?;
-    Ok(pass.complete().then_some(pers))
+    )
 }
 
 /// Fit the three structures of a combined series under `base.out_dir/<name>/`, go on from the
@@ -806,16 +820,8 @@ pub fn run(ds: &Dataset, base: &RunOptions, planar: &CompareOptions, obs: &dyn O
     })?;
     let Some(bp) = base_pass else { return Ok(wait("base structures", base_names)) };
     let mut fitted = vec![Fitted { name: CANDIDATES[0].into(), per: fit_planes_apart(ds, &bp.apply(opts_for(CANDIDATES[0])), obs, &warm_dir)? }];
-    let n_trials = fitted[0].per.len();
-    let pers = super::concurrently(
-        &kernels,
-        base.threads,
-        "2.5D base structures: fitting planar and coupled",
-        (kernels.len() * n_trials) as u64,
-        obs,
-        |name| name.to_string(),
-        |&name, o| fit_25d(ds, &bp.apply(kernel_opts(name)), &kernel(name), name, o),
-    )?;
+    let kernel_jobs: Vec<(String, CombinedFile, RunOptions)> = kernels.iter().map(|&k| (k.to_string(), kernel(k), kernel_opts(k))).collect();
+    let pers = fit_25d_in(ds, base, bp, &kernel_jobs, "2.5D base structures", ds.trials.len(), obs)?;
     if !bp.complete() {
         return Ok(wait("base structures", base_names));
     }
